@@ -1,0 +1,43 @@
+# teleolearn — one entry point for people and CI.
+#   make up     start router + sim + arbiter + learner + gateway, print the URL
+#   make test   set up and run every test (Python and the C library's sanitizer tests)
+#   make bench  run the benchmarks, write bench/results/<name>.json
+#   make experiment  reproduce the thesis's experiment headless, write reports/<date>-<name>/
+
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+PIP    := $(VENV)/bin/pip
+STAMP  := $(VENV)/.installed
+
+.PHONY: install up test bench experiment experiment-full clean
+
+$(STAMP): pyproject.toml setup.py
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PIP) install -q --upgrade pip
+	$(PIP) install -q -e '.[dev]'
+	touch $@
+
+# The editable install builds the C extension (setup.py cffi_modules); rebuild it when the C changes.
+install: $(STAMP)
+	$(PY) setup.py -q build_ext --inplace
+
+up: install
+	$(PY) -m teleolearn.deploy.supervisor $(if $(LAN),--lan) $(ARGS)
+
+test: install
+	$(MAKE) -C libs/rprop_c sanitize
+	$(PY) -m pytest -q $(ARGS)
+
+bench: install
+	$(PY) bench/run.py $(ARGS)
+
+experiment: install
+	$(PY) -m teleolearn.experiment $(ARGS)
+
+experiment-full: install
+	$(PY) -m teleolearn.experiment --full $(ARGS)
+
+clean:
+	rm -rf $(VENV) build *.egg-info data
+	$(MAKE) -C libs/rprop_c clean

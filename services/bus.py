@@ -1,0 +1,175 @@
+"""Zenoh plumbing shared by every service: sessions, typed queries, liveliness.
+
+A :class:`Bus` wraps one Zenoh session. Handlers receive decoded, validated
+messages; a malformed payload is logged, counted in ``bus.rejected`` and
+answered with an :class:`~teleolearn.contract.ErrorReply` (queries) or
+dropped (publications). Nothing malformed reaches service code.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+import uuid
+from collections import Counter
+from typing import Callable
+
+import zenoh
+
+from teleolearn import contract as c
+from teleolearn.config import BusConfig
+
+log = logging.getLogger("teleolearn.bus")
+
+
+def zenoh_config(bus: BusConfig) -> zenoh.Config:
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps(bus.mode))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("connect/endpoints", json.dumps(list(bus.connect)))
+    conf.insert_json5("listen/endpoints", json.dumps(list(bus.listen)))
+    if bus.mode == "client":
+        # A client keeps retrying its router instead of failing at start.
+        conf.insert_json5("connect/timeout_ms", "-1")
+        conf.insert_json5("connect/exit_on_failure", "false")
+    return conf
+
+
+class QueryFailed(RuntimeError):
+    """No valid reply: nobody answered in time, or the answer broke the contract."""
+
+
+class Bus:
+    def __init__(self, cfg: BusConfig, service: str, instance: str | None = None):
+        self.cfg = cfg
+        self.keys = c.Keys(cfg.namespace)
+        self.service = service
+        self.instance = instance or uuid.uuid4().hex[:8]
+        self.session = zenoh.open(zenoh_config(cfg))
+        self.rejected: Counter[str] = Counter()  # key expression -> malformed messages seen
+        self._lock = threading.Lock()
+        self._declared: list = []
+        self._closed = False
+
+    # ---- liveliness --------------------------------------------------------
+    def announce(self) -> None:
+        """Declare this service's liveliness token: ``tl/<ns>/alive/<service>/<instance>``."""
+        self._declared.append(
+            self.session.liveliness().declare_token(self.keys.alive(self.service, self.instance))
+        )
+
+    def alive(self, timeout: float = 2.0) -> dict[str, list[str]]:
+        """Which services are up now: service -> instances."""
+        up: dict[str, list[str]] = {}
+        prefix = self.keys.alive_all[:-2]
+        for reply in self.session.liveliness().get(self.keys.alive_all, timeout=timeout):
+            if reply.ok is None:
+                continue
+            rest = str(reply.ok.key_expr)[len(prefix):].split("/")
+            if len(rest) == 2:
+                up.setdefault(rest[0], []).append(rest[1])
+        return up
+
+    def watch_alive(self, callback: Callable[[str, str, bool], None]):
+        """callback(service, instance, up) on every token appearing or vanishing."""
+        prefix = self.keys.alive_all[:-2]
+
+        def on_sample(sample):
+            rest = str(sample.key_expr)[len(prefix):].split("/")
+            if len(rest) == 2:
+                callback(rest[0], rest[1], sample.kind == zenoh.SampleKind.PUT)
+
+        sub = self.session.liveliness().declare_subscriber(self.keys.alive_all, on_sample, history=True)
+        self._declared.append(sub)
+        return sub
+
+    # ---- pub/sub -----------------------------------------------------------
+    def publisher(self, key: str):
+        pub = self.session.declare_publisher(key)
+        self._declared.append(pub)
+        return pub
+
+    def publish(self, pub, msg: c.Message) -> None:
+        pub.put(c.encode(msg))
+
+    def subscribe(self, key: str, handler: Callable[[c.Message], None], *expected: type[c.Message]):
+        def on_sample(sample):
+            try:
+                msg = c.decode(sample.payload.to_bytes(), *expected)
+            except c.ContractError as e:
+                self._reject(key, e)
+                return
+            try:
+                handler(msg)
+            except Exception:
+                log.exception("handler for %s failed", key)
+
+        sub = self.session.declare_subscriber(key, on_sample)
+        self._declared.append(sub)
+        return sub
+
+    # ---- queries -----------------------------------------------------------
+    def serve(self, key: str, handler: Callable[[c.Message], c.Message], *expected: type[c.Message]):
+        """Answer queries on ``key``; the handler returns the reply message."""
+
+        def on_query(query):
+            payload = query.payload
+            try:
+                msg = c.decode(payload.to_bytes() if payload is not None else b"", *expected)
+            except c.ContractError as e:
+                self._reject(key, e)
+                query.reply(query.key_expr, c.encode(c.ErrorReply(error=str(e))))
+                return
+            try:
+                reply = handler(msg)
+            except Exception as e:
+                log.exception("query handler for %s failed", key)
+                reply = c.ErrorReply(error=f"{type(e).__name__}: {e}")
+            query.reply(query.key_expr, c.encode(reply))
+
+        q = self.session.declare_queryable(key, on_query)
+        self._declared.append(q)
+        return q
+
+    def query(self, key: str, msg: c.Message, *expected: type[c.Message], timeout: float | None = None) -> c.Message:
+        """Send one query and return the first valid reply (ErrorReply raises QueryFailed)."""
+        timeout = self.cfg.query_timeout_s if timeout is None else timeout
+        replies = self.session.get(key, payload=c.encode(msg), timeout=timeout)
+        errors = []
+        for reply in replies:
+            if reply.ok is None:
+                errors.append(str(reply.err.payload.to_string()) if reply.err else "error")
+                continue
+            try:
+                out = c.decode(reply.ok.payload.to_bytes(), *(expected + (c.ErrorReply,)) if expected else ())
+            except c.ContractError as e:
+                self._reject(key, e)
+                errors.append(str(e))
+                continue
+            if isinstance(out, c.ErrorReply):
+                raise QueryFailed(f"{key}: {out.error}")
+            return out
+        raise QueryFailed(f"{key}: no reply within {timeout:.1f} s" + (f" ({'; '.join(errors)})" if errors else ""))
+
+    # ---- housekeeping ------------------------------------------------------
+    def _reject(self, key: str, err: Exception) -> None:
+        with self._lock:
+            self.rejected[key] += 1
+        log.warning("rejected a malformed message on %s: %s", key, err)
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        for d in reversed(self._declared):
+            try:
+                d.undeclare()
+            except Exception:
+                pass
+        self.session.close()
+
+
+def open_router(listen: list[str]) -> zenoh.Session:
+    """A Zenoh router as a Python session: no separate binary is needed."""
+    return zenoh.open(zenoh_config(BusConfig(mode="router", listen=list(listen), connect=[])))

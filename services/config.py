@@ -1,0 +1,281 @@
+"""One typed configuration for the whole system (CleanRL style).
+
+Every number of the thesis's experiment (docs/EXPERIMENT.md) is a field here.
+Two profiles:
+
+- ``thesis``: exactly what the thesis states (sigmoid output, warm start,
+  action 3 printed with y = +0.1, the fixed autonomy ramp);
+- ``default``: the project's best measured setting (mirrored action 3,
+  re-initialised network each cycle, linear output, performance-gated
+  autonomy).
+
+Overrides come from a TOML/JSON file (``--config FILE``) and from the command
+line (``--set learner.epochs=500``). Each service reads its own section.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import tomllib
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+
+Move = tuple[float, float, float]  # moveTo(x, y, theta): metres, metres, radians, robot frame
+
+
+@dataclass
+class BusConfig:
+    """How a service reaches Zenoh. Explicit endpoints, no multicast scouting."""
+
+    namespace: str = "default"
+    # Endpoints this session connects to (the router's); empty means none.
+    connect: list[str] = field(default_factory=lambda: ["tcp/127.0.0.1:7447"])
+    # Endpoints this session listens on (only the router normally listens).
+    listen: list[str] = field(default_factory=list)
+    mode: str = "client"  # client | peer | router
+    query_timeout_s: float = 10.0
+
+
+@dataclass
+class TaskConfig:
+    """Predator and prey: walk to the ball (thesis ch. 6, EXPERIMENT.md)."""
+
+    distance_scale_m: float = 5.0  # state distance = min(d / scale, 1)
+    start_distance_m: tuple[float, float] = (0.5, 4.5)
+    goal_distance_m: float = 0.5  # S+: d <= 0.5 m ...
+    goal_angle_deg: float = 30.0  # ... and |alpha| < 30 degrees
+    step_cost: float = 0.1
+    goal_cost: float = 0.0
+    gamma: float = 0.99
+    max_steps: int = 100  # a training episode is truncated (not terminal) here
+    actions: tuple[Move, ...] = (
+        (0.25, 0.0, 0.0),  # walk straight
+        (0.1, 0.1, math.pi / 6),  # turn left
+        (0.1, -0.1, -math.pi / 6),  # turn right, mirrored (the thesis prints y = +0.1)
+    )
+    action_names: tuple[str, ...] = ("walk", "left", "right")
+
+
+@dataclass
+class EvalConfig:
+    """Fixed test spots after every episode; greedy policy; cost cap."""
+
+    spot_distances_m: tuple[float, ...] = (1.0, 3.0)
+    spot_bearings_deg: tuple[float, ...] = (0.0, 90.0, -90.0, 180.0)
+    cost_cap: float = 5.0  # a trial is cut here (about 50 steps) and fails
+    enabled: bool = True
+
+
+@dataclass
+class LearnerConfig:
+    """Modified NFQ (thesis eq. 6.1) trained by RPROP through libs/rprop_c."""
+
+    hidden: tuple[int, ...] = (20, 20)
+    hidden_activation: str = "sigmoid"
+    # sigmoid: the thesis (caps Q near 1.09); scaled_sigmoid: targets / output_scale
+    # through a sigmoid; linear: unbounded output.
+    output: str = "linear"
+    output_scale: float = 1.0
+    epochs: int = 1000
+    algorithm: str = "irprop-"  # rprop+ | rprop- | irprop+ | irprop- | backprop
+    eta_plus: float = 1.2
+    eta_minus: float = 0.5
+    delta0: float = 0.1
+    delta_min: float = 1e-6
+    delta_max: float = 50.0
+    init: str = "uniform"  # uniform (+-init_range) | fan_in
+    init_range: float = 0.5
+    reinit_each_cycle: bool = True  # Riedmiller's NFQ; the thesis warm-starts
+    # Target for the non-chosen actions of an operator's goal step (thesis silent).
+    operator_goal_other_target: str = "step_cost_plus_max"  # or "max"
+    modified_targets: bool = True  # eq. 6.1; False = plain NFQ targets
+    seed: int = 0
+    train: bool = True  # False: store samples but never train (tests' control arm)
+
+
+@dataclass
+class ArbiterConfig:
+    """Who decides each step."""
+
+    schedule: str = "gated"  # gated | ramp | operator | agent
+    ramp_episodes: int = 15  # ramp: p = min(1, (k - 1) / ramp_episodes) in episode k
+    # gated: the agent's share moves towards its last evaluation's success rate,
+    # and is cut by this factor each time the operator overrides it.
+    gated_step_up: float = 0.5
+    gated_override_cut: float = 0.5
+    proposal_grace_s: float = 0.3  # realtime pace: time the operator has to override
+    operator_timeout_s: float = 0.0  # 0: wait for the operator forever
+    seed: int = 0
+    episodes: int = 0  # 0: run until stopped; >0: stop after that many
+    autostart: bool = False
+
+
+@dataclass
+class SimConfig:
+    fidelity: str = "kinematic"  # kinematic | dynamic
+    pace: str = "fast"  # fast | realtime
+    robots: tuple[str, ...] = ("operator", "eval")
+    # kinematic fidelity until the fit to the dynamic walk exists:
+    # commanded moveTo plus Gaussian noise (sd of x, y in metres, theta in radians).
+    noise_sd: Move = (0.01, 0.01, math.radians(2.0))
+    action_duration_s: float = 4.0
+    display_hz: float = 10.0
+    ball_radius_m: float = 0.05
+    seed: int = 0
+
+
+@dataclass
+class StoreConfig:
+    data_dir: str = "data"
+
+
+@dataclass
+class GatewayConfig:
+    host: str = "127.0.0.1"
+    port: int = 8000
+    operator_token: str = ""  # empty: generated at start and printed
+    viewer_token: str = ""
+
+
+@dataclass
+class Config:
+    profile: str = "default"
+    bus: BusConfig = field(default_factory=BusConfig)
+    task: TaskConfig = field(default_factory=TaskConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    learner: LearnerConfig = field(default_factory=LearnerConfig)
+    arbiter: ArbiterConfig = field(default_factory=ArbiterConfig)
+    sim: SimConfig = field(default_factory=SimConfig)
+    store: StoreConfig = field(default_factory=StoreConfig)
+    gateway: GatewayConfig = field(default_factory=GatewayConfig)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def thesis_overrides() -> dict:
+    """The thesis exactly as written (chapter 6)."""
+    return {
+        "task": {"actions": [(0.25, 0.0, 0.0), (0.1, 0.1, math.pi / 6), (0.1, 0.1, -math.pi / 6)]},
+        "learner": {"output": "sigmoid", "output_scale": 1.0, "reinit_each_cycle": False},
+        "arbiter": {"schedule": "ramp"},
+    }
+
+
+PROFILES = {"default": dict, "thesis": thesis_overrides}
+
+
+def _coerce(tp, value):
+    """Turn a parsed value (from TOML, JSON or a CLI string) into the field's type."""
+    origin = typing.get_origin(tp)
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise ValueError(f"expected a table for {tp.__name__}, got {value!r}")
+        return value
+    if isinstance(value, str) and tp is not str:
+        try:
+            value = json.loads(value)
+        except json.JSONDecodeError:
+            if tp is bool:
+                raise ValueError(f"expected true/false, got {value!r}") from None
+            raise ValueError(f"cannot parse {value!r} as {tp}") from None
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ValueError(f"expected true/false, got {value!r}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ValueError(f"expected an integer, got {value!r}")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"expected a number, got {value!r}")
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise ValueError(f"expected a string, got {value!r}")
+        return value
+    if origin in (tuple, list):
+        if not isinstance(value, (list, tuple)):
+            raise ValueError(f"expected a list, got {value!r}")
+        args = typing.get_args(tp)
+        if origin is tuple and len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_coerce(args[0], v) for v in value)
+        if origin is tuple:
+            if len(args) != len(value):
+                raise ValueError(f"expected {len(args)} values, got {value!r}")
+            return tuple(_coerce(a, v) for a, v in zip(args, value))
+        return [_coerce(args[0], v) for v in value]
+    return value
+
+
+def _apply(obj, overrides: dict, path: str = "") -> None:
+    hints = typing.get_type_hints(type(obj))
+    for key, value in overrides.items():
+        if key not in hints:
+            raise ValueError(f"unknown setting {path}{key}")
+        tp = hints[key]
+        if dataclasses.is_dataclass(tp):
+            _apply(getattr(obj, key), _coerce(tp, value), f"{path}{key}.")
+        else:
+            try:
+                setattr(obj, key, _coerce(tp, value))
+            except ValueError as e:
+                raise ValueError(f"{path}{key}: {e}") from None
+
+
+def _dotted(assignments: list[str]) -> dict:
+    out: dict = {}
+    for item in assignments:
+        if "=" not in item:
+            raise ValueError(f"override {item!r} is not of the form section.key=value")
+        dotted, value = item.split("=", 1)
+        node = out
+        parts = dotted.strip().split(".")
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+        node[parts[-1]] = value
+    return out
+
+
+def load(profile: str = "default", file: str | Path | None = None, sets: list[str] = ()) -> Config:
+    """Build a config: profile, then the file, then command-line assignments."""
+    if profile not in PROFILES:
+        raise ValueError(f"unknown profile {profile!r}; choose one of {sorted(PROFILES)}")
+    cfg = Config(profile=profile)
+    _apply(cfg, PROFILES[profile]())
+    if file:
+        text = Path(file).read_text()
+        data = json.loads(text) if str(file).endswith(".json") else tomllib.loads(text)
+        if "profile" in data and data["profile"] != profile:
+            prof = data.pop("profile")
+            cfg = load(prof)
+        data.pop("profile", None)
+        _apply(cfg, data)
+    _apply(cfg, _dotted(list(sets)))
+    return cfg
+
+
+def from_dict(data: dict) -> Config:
+    """Rebuild a config written by ``Config.to_dict`` (e.g. passed to a subprocess)."""
+    data = dict(data)
+    cfg = Config(profile=data.pop("profile", "default"))
+    _apply(cfg, data)
+    return cfg
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--profile", default="default", choices=sorted(PROFILES))
+    parser.add_argument("--config", help="TOML or JSON file of overrides")
+    parser.add_argument(
+        "--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+        help="override one setting, e.g. --set learner.epochs=500 (repeatable)",
+    )
+
+
+def from_args(args: argparse.Namespace) -> Config:
+    return load(args.profile, args.config, args.set)

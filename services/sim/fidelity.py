@@ -1,0 +1,140 @@
+"""The fidelity interface: how the sim service moves a robot.
+
+A fidelity owns one robot's world (pose, ball, falls). The sim service wraps
+it with the contract; the walking NAO (``dynamic``) and the motion model
+(``kinematic``) both plug in here. Poses are world-frame (x, y, theta).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Protocol
+
+import numpy as np
+
+from teleolearn.config import SimConfig
+from teleolearn.task import apply_move, wrap_angle
+
+Pose = tuple[float, float, float]
+Move = tuple[float, float, float]
+# Called while an action runs, at the display rate: (pose, sim seconds since the action began).
+OnPose = Callable[[Pose, float], None]
+
+log = logging.getLogger("teleolearn.sim")
+
+
+@dataclass
+class ActResult:
+    pose: Pose  # reached pose, world frame, after settling
+    duration: float  # sim seconds the action took, settling included
+    fell: bool  # the robot fell during the action (and was recovered)
+    recovered: str = ""  # how: "reset_in_place" | "get_up" | ""
+
+
+class Fidelity(Protocol):
+    name: str  # "kinematic" | "dynamic"
+    physics: bool  # False when no physics runs
+
+    def reset(self, pose: Pose, ball: tuple[float, float]) -> None: ...
+
+    def act(self, move: Move, on_pose: OnPose | None = None) -> ActResult: ...
+
+    @property
+    def pose(self) -> Pose: ...
+
+    @property
+    def ball(self) -> tuple[float, float]: ...
+
+    @property
+    def falls(self) -> int: ...
+
+    def close(self) -> None: ...
+
+
+MOTION_MODEL_FILE = Path(__file__).with_name("data") / "kinematic_fit.json"
+
+
+class KinematicFidelity:
+    """Not physics: the base pose jumps by a motion model.
+
+    With a fitted model (``data/kinematic_fit.json``, made from the dynamic
+    walk) each action's displacement and duration are drawn from its fitted
+    mean and covariance; without it, the commanded moveTo plus Gaussian noise
+    of ``SimConfig.noise_sd``.
+    """
+
+    name = "kinematic"
+    physics = False
+
+    def __init__(self, cfg: SimConfig, seed: int = 0, model_file: Path | None = MOTION_MODEL_FILE):
+        self.cfg = cfg
+        self.rng = np.random.default_rng(seed)
+        self.fit = self._load_fit(model_file)
+        self._pose: Pose = (0.0, 0.0, 0.0)
+        self._ball = (1.0, 0.0)
+        self.source = "fitted to the dynamic walk" if self.fit else "commanded moveTo + Gaussian noise"
+        log.warning("kinematic fidelity: NOT PHYSICS; motion model = %s", self.source)
+
+    @staticmethod
+    def _load_fit(path: Path | None) -> dict | None:
+        if path is None or not path.exists():
+            return None
+        data = json.loads(path.read_text())
+        return {tuple(round(v, 4) for v in a["command"]): a for a in data["actions"]}
+
+    def reset(self, pose: Pose, ball: tuple[float, float]) -> None:
+        self._pose = (float(pose[0]), float(pose[1]), wrap_angle(float(pose[2])))
+        self._ball = (float(ball[0]), float(ball[1]))
+
+    def _sample(self, move: Move) -> tuple[Move, float]:
+        fit = self.fit.get(tuple(round(v, 4) for v in move)) if self.fit else None
+        if fit is not None:
+            d = self.rng.multivariate_normal(fit["mean"], fit["cov"])
+            dur = max(0.1, self.rng.normal(fit["duration_mean"], fit["duration_sd"]))
+            return (float(d[0]), float(d[1]), float(d[2])), float(dur)
+        sd = self.cfg.noise_sd
+        noisy = tuple(m + self.rng.normal(0.0, s) if s > 0 else m for m, s in zip(move, sd))
+        return noisy, self.cfg.action_duration_s
+
+    def act(self, move: Move, on_pose: OnPose | None = None) -> ActResult:
+        delta, duration = self._sample(move)
+        start, end = self._pose, apply_move(self._pose, delta)
+        if on_pose is not None and self.cfg.display_hz > 0:
+            frames = max(1, int(duration * self.cfg.display_hz))
+            for i in range(1, frames):
+                f = i / frames
+                partial = (delta[0] * f, delta[1] * f, delta[2] * f)
+                on_pose(apply_move(start, partial), duration * f)
+        self._pose = end
+        return ActResult(pose=end, duration=duration, fell=False)
+
+    @property
+    def pose(self) -> Pose:
+        return self._pose
+
+    @property
+    def ball(self) -> tuple[float, float]:
+        return self._ball
+
+    @property
+    def falls(self) -> int:
+        return 0
+
+    def close(self) -> None:
+        pass
+
+
+def make_fidelity(cfg: SimConfig, seed: int) -> Fidelity:
+    if cfg.fidelity == "kinematic":
+        return KinematicFidelity(cfg, seed)
+    if cfg.fidelity == "dynamic":
+        from teleolearn.sim.dynamic import DynamicFidelity  # the walking NAO (MuJoCo)
+
+        return DynamicFidelity(cfg, seed)
+    raise ValueError(f"unknown fidelity {cfg.fidelity!r}: kinematic | dynamic")
+
+
+__all__ = ["ActResult", "Fidelity", "KinematicFidelity", "make_fidelity", "OnPose", "Pose"]
