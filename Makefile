@@ -26,6 +26,7 @@ up: install
 	$(PY) -m teleolearn.deploy.supervisor $(if $(LAN),--lan) $(ARGS)
 
 test: install
+	command -v chromium >/dev/null || (apt-get update && apt-get install -y chromium)
 	$(MAKE) -C libs/rprop_c sanitize
 	$(PY) -m pytest -q $(ARGS)
 
