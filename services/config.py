@@ -107,11 +107,15 @@ class ArbiterConfig:
     # and is cut by this factor each time the operator overrides it.
     gated_step_up: float = 0.5
     gated_override_cut: float = 0.5
-    proposal_grace_s: float = 0.3  # realtime pace: time the operator has to override
-    operator_timeout_s: float = 0.0  # 0: wait for the operator forever
+    proposal_grace_s: float = 0.3  # realtime pace: time the operator has to override the agent
     seed: int = 0
-    episodes: int = 0  # 0: run until stopped; >0: stop after that many
-    autostart: bool = False
+    episodes: int = 0  # 0: run until stopped; >0: the run ends after that many
+    autostart: bool = False  # start a run (and its first episode) as soon as the sim is up
+    # Evaluate after each episode with weights at least that new; wait this long for them.
+    eval_wait_s: float = 120.0
+    # Start the next episode only after the last one's evaluation (reproducible experiments);
+    # otherwise it runs beside the next episode, so that the operator is not kept waiting.
+    wait_for_evaluation: bool = False
 
 
 @dataclass

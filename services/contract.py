@@ -115,6 +115,7 @@ class State(Message):
     fidelity: str  # "kinematic" | "dynamic"
     physics: bool  # False for kinematic: not physics, a motion model
     duration: float = 0.0  # sim seconds the last action took
+    tag: str = ""  # the caller's tag of the last action executed (lets a restarted caller tell if it ran)
 
 
 class ActRequest(Message):
@@ -229,6 +230,7 @@ class Turn(Message):
     episode: int
     step: int
     who: Literal["operator", "agent"]
+    state: State  # the state this step's decision is made on
 
 
 class Proposal(Message):

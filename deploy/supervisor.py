@@ -1,0 +1,246 @@
+"""Start the router and the four services on one machine, watch them, stop them cleanly.
+
+    python -m teleolearn.deploy.supervisor [--profile P] [--config F] [--set k=v ...] [--lan]
+
+Waits until every service has announced itself with its liveliness token,
+prints the URL to open, restarts a service that dies (and says so), and on
+Ctrl-C or SIGTERM stops every process it started. The same class starts the
+stack for the end-to-end tests (with the router in the test's own process).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import logging
+import os
+import secrets
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+from teleolearn import config as config_mod
+from teleolearn.bus import Bus
+from teleolearn.config import Config
+
+log = logging.getLogger("teleolearn.supervisor")
+
+SERVICES = ("sim", "learner", "arbiter", "gateway")
+MAX_RESTARTS = 5  # within RESTART_WINDOW_S; beyond that a service is left down (no crash loop)
+RESTART_WINDOW_S = 60.0
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def endpoint_port(endpoint: str) -> tuple[str, int]:
+    host, port = endpoint.split("/", 1)[1].rsplit(":", 1)
+    return host.strip("[]"), int(port)
+
+
+def wait_for_port(host: str, port: int, timeout: float) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        try:
+            with socket.create_connection((host, port), timeout=0.2):
+                return True
+        except OSError:
+            time.sleep(0.05)
+    return False
+
+
+def has_module(name: str) -> bool:
+    try:
+        return importlib.util.find_spec(name) is not None
+    except ModuleNotFoundError:
+        return False
+
+
+class Child:
+    """One supervised process."""
+
+    def __init__(self, name: str, argv: list[str], log_path: Path, env: dict | None = None):
+        self.name, self.argv, self.log_path, self.env = name, argv, log_path, env
+        self.proc: subprocess.Popen | None = None
+        self.restarts: list[float] = []
+        self.given_up = False
+
+    def start(self) -> None:
+        logf = open(self.log_path, "ab")
+        # Own session: Ctrl-C reaches the supervisor only, which stops children in order.
+        self.proc = subprocess.Popen(self.argv, stdout=logf, stderr=subprocess.STDOUT, start_new_session=True, env=self.env)
+        logf.close()
+
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def stop(self, timeout: float = 10.0) -> None:
+        if not self.alive():
+            return
+        self.proc.send_signal(signal.SIGTERM)
+        try:
+            self.proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            log.warning("%s did not stop in %.0f s; killing it", self.name, timeout)
+            self.proc.kill()
+            self.proc.wait()
+
+    def kill9(self) -> None:
+        if self.alive():
+            self.proc.kill()
+            self.proc.wait()
+
+
+class Supervisor:
+    def __init__(self, cfg: Config, data_dir: Path, services=SERVICES, start_router: bool = True,
+                 modules: dict[str, str] | None = None, quiet: bool = False):
+        self.cfg = cfg
+        self.data_dir = Path(data_dir)
+        self.data_dir.mkdir(parents=True, exist_ok=True)
+        cfg.store.data_dir = str(self.data_dir)
+        self.services = [s for s in services if s != "gateway" or has_module("teleolearn.gateway.service")]
+        self.missing = [s for s in services if s not in self.services]
+        self.modules = {s: f"teleolearn.{s}.service" for s in SERVICES} | (modules or {})
+        self.start_router = start_router
+        self.children: dict[str, Child] = {}
+        self.stopping = threading.Event()
+        self.quiet = quiet
+        self.config_file = self.data_dir / "config.json"
+        self.config_file.write_text(json.dumps(cfg.to_dict(), indent=1))
+
+    def say(self, text: str) -> None:
+        if not self.quiet:
+            print(text, flush=True)
+
+    def child(self, name: str, argv: list[str]) -> Child:
+        ch = Child(name, argv, self.data_dir / f"{name}.log")
+        self.children[name] = ch
+        return ch
+
+    def service_argv(self, name: str) -> list[str]:
+        return [sys.executable, "-m", self.modules[name], "--config", str(self.config_file), "--instance", f"{name}-{os.getpid()}"]
+
+    def start(self, timeout: float = 60.0) -> None:
+        if self.start_router:
+            host, port = endpoint_port(self.cfg.bus.connect[0])
+            r = self.child("router", [sys.executable, "-m", "teleolearn.deploy.router", "--listen", self.cfg.bus.connect[0]])
+            r.start()
+            if not wait_for_port(host, port, 15.0):
+                raise RuntimeError(f"the Zenoh router did not open {self.cfg.bus.connect[0]} (see {r.log_path})")
+        for name in self.services:
+            self.child(name, self.service_argv(name)).start()
+        self.wait_alive(self.services, timeout)
+
+    def wait_alive(self, names, timeout: float) -> None:
+        bus = Bus(self.cfg.bus, "supervisor")
+        try:
+            end = time.monotonic() + timeout
+            while True:
+                up = bus.alive(timeout=1.0)
+                missing = [n for n in names if not up.get(n)]
+                if not missing:
+                    return
+                dead = [n for n in missing if not self.children[n].alive()]
+                if dead or time.monotonic() > end:
+                    logs = "; ".join(f"{n}: {self.children[n].log_path}" for n in missing)
+                    raise RuntimeError(f"{', '.join(missing)} did not come up ({'exited' if dead else 'timeout'}); logs: {logs}")
+                time.sleep(0.2)
+        finally:
+            bus.close()
+
+    def watch(self) -> None:
+        """Restart what dies, until stop(); a service that keeps dying is left down, said loudly."""
+        while not self.stopping.wait(0.5):
+            for name, ch in self.children.items():
+                if ch.alive() or ch.given_up or self.stopping.is_set():
+                    continue
+                code = ch.proc.returncode if ch.proc else None
+                now = time.monotonic()
+                ch.restarts = [t for t in ch.restarts if now - t < RESTART_WINDOW_S] + [now]
+                if len(ch.restarts) > MAX_RESTARTS:
+                    ch.given_up = True
+                    self.say(f"!! {name} died {MAX_RESTARTS} times in {RESTART_WINDOW_S:.0f} s; leaving it down "
+                             f"(log: {ch.log_path})")
+                    continue
+                self.say(f"!! {name} exited with code {code}; restarting it (log: {ch.log_path})")
+                ch.start()
+
+    def stop(self) -> None:
+        self.stopping.set()
+        for name in reversed(list(self.children)):
+            if name != "router":
+                self.children[name].stop()
+        if "router" in self.children:
+            self.children["router"].stop()
+
+
+def lan_address() -> str:
+    """The address other machines on the LAN reach this one at (no packet is sent)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.connect(("192.0.2.1", 9))  # TEST-NET-1: connect() on UDP only picks the route
+            return s.getsockname()[0]
+        except OSError:
+            return "127.0.0.1"
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="teleolearn-up", description="start teleolearn on this machine")
+    config_mod.add_arguments(parser)
+    parser.add_argument("--lan", action="store_true", help="open the gateway (only it) to the LAN")
+    parser.add_argument("--data-dir", default=None, help="default: the config's store.data_dir")
+    args = parser.parse_args(argv)
+    cfg = config_mod.from_args(args)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s supervisor %(levelname)s: %(message)s")
+    cfg.sim.pace = cfg.sim.pace if any(s.startswith("sim.pace") for s in args.set) else "realtime"
+    if not any(s.startswith("arbiter.autostart") for s in args.set):
+        cfg.arbiter.autostart = True
+    cfg.gateway.operator_token = cfg.gateway.operator_token or secrets.token_urlsafe(12)
+    cfg.gateway.viewer_token = cfg.gateway.viewer_token or secrets.token_urlsafe(12)
+    if args.lan:
+        cfg.gateway.host = lan_address()
+    sup = Supervisor(cfg, Path(args.data_dir or cfg.store.data_dir))
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    print(f"starting teleolearn: router {cfg.bus.connect[0]}, services {', '.join(sup.services)} "
+          f"(logs in {sup.data_dir}/)", flush=True)
+    try:
+        sup.start()
+    except RuntimeError as e:
+        print(f"!! {e}", flush=True)
+        sup.stop()
+        sys.exit(1)
+    print(f"\nteleolearn is up (namespace {cfg.bus.namespace}, router {cfg.bus.connect[0]}, "
+          f"sim fidelity {cfg.sim.fidelity}, pace {cfg.sim.pace})")
+    if "gateway" in sup.services:
+        base = f"http://{cfg.gateway.host}:{cfg.gateway.port}"
+        print(f"  operator: {base}/?token={cfg.gateway.operator_token}   (drive the robot)")
+        print(f"  viewer:   {base}/?token={cfg.gateway.viewer_token}   (watch only)")
+        print(f"  API docs: {base}/docs")
+        if args.lan and has_module("teleolearn.gateway.lan"):
+            from teleolearn.gateway.lan import print_qr
+
+            print_qr(f"{base}/?token={cfg.gateway.operator_token}")
+    else:
+        print("  the gateway (web page and REST API) is not there yet: this build has no teleolearn.gateway.service.")
+        print(f"  Services speak Zenoh at {cfg.bus.connect[0]} (namespace {cfg.bus.namespace}); see docs/contract.md.")
+    print("Ctrl-C stops everything.", flush=True)
+    watcher = threading.Thread(target=sup.watch, daemon=True)
+    watcher.start()
+    stop.wait()
+    print("\nstopping...", flush=True)
+    sup.stop()
+    print("stopped: nothing left running.", flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,216 @@
+"""The arbiter's store: runs, episodes, steps, evaluations and the durable outbox.
+
+SQLite in WAL mode with ``synchronous=FULL``. A step is recorded in one
+transaction together with its outbox row, so a transition is either wholly
+recorded and queued for the learner, or not at all. Before each action the
+arbiter writes a ``pending`` row naming it; after a crash, the sim's last
+action tag tells whether that action ran.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import threading
+from functools import wraps
+import time
+from pathlib import Path
+
+from teleolearn import contract as c
+
+SCHEMA = """
+CREATE TABLE IF NOT EXISTS runs (
+  run_id TEXT PRIMARY KEY, started REAL NOT NULL, ended REAL, config TEXT NOT NULL, seed INTEGER NOT NULL
+);
+CREATE TABLE IF NOT EXISTS episodes (
+  run_id TEXT NOT NULL, episode_id TEXT PRIMARY KEY, episode INTEGER NOT NULL, started REAL NOT NULL,
+  ended REAL, agent_share REAL NOT NULL, start_pose TEXT NOT NULL, ball TEXT NOT NULL,
+  steps INTEGER NOT NULL DEFAULT 0, reached_goal INTEGER, cost REAL NOT NULL DEFAULT 0,
+  operator_steps INTEGER NOT NULL DEFAULT 0, agent_steps INTEGER NOT NULL DEFAULT 0,
+  override_steps INTEGER NOT NULL DEFAULT 0
+);
+CREATE TABLE IF NOT EXISTS steps (
+  episode_id TEXT NOT NULL, step INTEGER NOT NULL, action INTEGER NOT NULL, decided_by TEXT NOT NULL,
+  cost REAL NOT NULL, terminal INTEGER NOT NULL, truncated INTEGER NOT NULL, pose TEXT NOT NULL,
+  pose2 TEXT NOT NULL, distance REAL NOT NULL, angle REAL NOT NULL, at REAL NOT NULL,
+  PRIMARY KEY (episode_id, step)
+);
+CREATE TABLE IF NOT EXISTS pending (
+  episode_id TEXT PRIMARY KEY, step INTEGER NOT NULL, action INTEGER NOT NULL, decided_by TEXT NOT NULL,
+  tag TEXT NOT NULL, state TEXT NOT NULL
+);
+CREATE TABLE IF NOT EXISTS evaluations (
+  run_id TEXT NOT NULL, episode INTEGER NOT NULL, weights_version INTEGER NOT NULL, avg_cost REAL NOT NULL,
+  success_rate REAL NOT NULL, trials TEXT NOT NULL, at REAL NOT NULL, PRIMARY KEY (run_id, episode)
+);
+CREATE TABLE IF NOT EXISTS outbox (
+  id INTEGER PRIMARY KEY AUTOINCREMENT, payload BLOB NOT NULL, created REAL NOT NULL,
+  delivered REAL, status TEXT
+);
+"""
+
+
+
+def locked(method):
+    """One connection shared by threads: each public method runs alone, so transactions never interleave."""
+
+    @wraps(method)
+    def inner(self, *args, **kwargs):
+        with self.lock:
+            return method(self, *args, **kwargs)
+
+    return inner
+
+
+class ArbiterStore:
+    def __init__(self, path: Path):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self.lock = threading.RLock()
+        self.db = sqlite3.connect(path, isolation_level=None, check_same_thread=False)
+        self.db.row_factory = sqlite3.Row
+        self.db.execute("PRAGMA journal_mode=WAL")
+        self.db.execute("PRAGMA synchronous=FULL")
+        self.db.executescript(SCHEMA)
+
+    # ---- runs and episodes -------------------------------------------------
+    @locked
+    def new_run(self, run_id: str, config: dict, seed: int) -> None:
+        with self.db:
+            self.db.execute("INSERT INTO runs VALUES (?,?,NULL,?,?)", (run_id, time.time(), json.dumps(config), seed))
+
+    @locked
+    def end_run(self, run_id: str) -> None:
+        with self.db:
+            self.db.execute("UPDATE runs SET ended=? WHERE run_id=?", (time.time(), run_id))
+
+    @locked
+    def open_run(self) -> sqlite3.Row | None:
+        return self.db.execute("SELECT * FROM runs WHERE ended IS NULL ORDER BY started DESC LIMIT 1").fetchone()
+
+    @locked
+    def new_episode(self, run_id: str, episode_id: str, episode: int, share: float, pose, ball) -> None:
+        with self.db:
+            self.db.execute(
+                "INSERT INTO episodes (run_id, episode_id, episode, started, agent_share, start_pose, ball) "
+                "VALUES (?,?,?,?,?,?,?)",
+                (run_id, episode_id, episode, time.time(), share, json.dumps(list(pose)), json.dumps(list(ball))),
+            )
+
+    @locked
+    def open_episode(self, run_id: str) -> sqlite3.Row | None:
+        return self.db.execute(
+            "SELECT * FROM episodes WHERE run_id=? AND ended IS NULL ORDER BY episode DESC LIMIT 1", (run_id,)
+        ).fetchone()
+
+    @locked
+    def episodes_done(self, run_id: str) -> int:
+        return self.db.execute("SELECT COUNT(*) FROM episodes WHERE run_id=? AND ended IS NOT NULL", (run_id,)).fetchone()[0]
+
+    @locked
+    def end_episode(self, end: c.EpisodeEnd) -> None:
+        """Close the episode and queue its end record for the learner, in one transaction."""
+        with self.db:
+            self.db.execute(
+                "UPDATE episodes SET ended=?, reached_goal=? WHERE episode_id=?",
+                (time.time(), int(end.reached_goal), end.episode_id),
+            )
+            self.db.execute("INSERT INTO outbox (payload, created) VALUES (?,?)", (c.encode(end), time.time()))
+
+    # ---- steps -------------------------------------------------------------
+    @locked
+    def set_pending(self, episode_id: str, step: int, action: int, decided_by: str, tag: str, state: c.State) -> None:
+        with self.db:
+            self.db.execute(
+                "INSERT OR REPLACE INTO pending VALUES (?,?,?,?,?,?)",
+                (episode_id, step, action, decided_by, tag, json.dumps(state.model_dump())),
+            )
+
+    @locked
+    def get_pending(self, episode_id: str) -> sqlite3.Row | None:
+        return self.db.execute("SELECT * FROM pending WHERE episode_id=?", (episode_id,)).fetchone()
+
+    @locked
+    def clear_pending(self, episode_id: str) -> None:
+        with self.db:
+            self.db.execute("DELETE FROM pending WHERE episode_id=?", (episode_id,))
+
+    @locked
+    def record_step(self, t: c.Transition, truncated: bool, state2: c.State) -> None:
+        """The step row, the episode's counters and the outbox row: all or nothing."""
+        col = {"operator": "operator_steps", "agent": "agent_steps", "override": "override_steps"}[t.decided_by]
+        with self.db:
+            self.db.execute(
+                "INSERT INTO steps VALUES (?,?,?,?,?,?,?,?,?,?,?,?)",
+                (t.episode_id, t.step, t.a, t.decided_by, t.cost, int(t.terminal), int(truncated),
+                 json.dumps(list(t.pose)), json.dumps(list(t.pose2)), state2.distance, state2.angle, time.time()),
+            )
+            self.db.execute(
+                f"UPDATE episodes SET steps=steps+1, cost=cost+?, {col}={col}+1 WHERE episode_id=?",
+                (t.cost, t.episode_id),
+            )
+            self.db.execute("INSERT INTO outbox (payload, created) VALUES (?,?)", (c.encode(t), time.time()))
+            self.db.execute("DELETE FROM pending WHERE episode_id=?", (t.episode_id,))
+
+    @locked
+    def episode_row(self, episode_id: str) -> sqlite3.Row:
+        return self.db.execute("SELECT * FROM episodes WHERE episode_id=?", (episode_id,)).fetchone()
+
+    # ---- outbox ------------------------------------------------------------
+    @locked
+    def undelivered(self, limit: int = 256) -> list[tuple[int, bytes]]:
+        return self.db.execute(
+            "SELECT id, payload FROM outbox WHERE delivered IS NULL ORDER BY id LIMIT ?", (limit,)
+        ).fetchall()
+
+    @locked
+    def mark_delivered(self, ids: list[int], status: str = "acked") -> None:
+        with self.db:
+            self.db.executemany(
+                "UPDATE outbox SET delivered=?, status=? WHERE id=?", [(time.time(), status, i) for i in ids]
+            )
+
+    @locked
+    def outbox_pending(self) -> int:
+        return self.db.execute("SELECT COUNT(*) FROM outbox WHERE delivered IS NULL").fetchone()[0]
+
+    # ---- evaluations -------------------------------------------------------
+    @locked
+    def record_evaluation(self, ev: c.Evaluation) -> None:
+        with self.db:
+            self.db.execute(
+                "INSERT OR REPLACE INTO evaluations VALUES (?,?,?,?,?,?,?)",
+                (ev.run_id, ev.episode, ev.weights_version, ev.avg_cost, ev.success_rate,
+                 json.dumps([t.model_dump() for t in ev.trials]), time.time()),
+            )
+
+    @locked
+    def last_evaluation(self, run_id: str) -> sqlite3.Row | None:
+        return self.db.execute(
+            "SELECT * FROM evaluations WHERE run_id=? ORDER BY episode DESC LIMIT 1", (run_id,)
+        ).fetchone()
+
+    # ---- history -----------------------------------------------------------
+    @locked
+    def history(self, what: str, run_id: str | None, episode_id: str | None, limit: int) -> list[dict]:
+        if what == "runs":
+            rows = self.db.execute("SELECT run_id, started, ended, seed FROM runs ORDER BY started DESC LIMIT ?", (limit,))
+        elif what == "episodes":
+            rows = self.db.execute(
+                "SELECT e.*, CASE WHEN e.steps > 0 THEN CAST(e.agent_steps AS REAL) / e.steps ELSE 0 END AS mti "
+                "FROM episodes e WHERE run_id=? ORDER BY episode LIMIT ?", (run_id, limit))
+        elif what == "evaluations":
+            rows = self.db.execute("SELECT * FROM evaluations WHERE run_id=? ORDER BY episode LIMIT ?", (run_id, limit))
+        else:
+            rows = self.db.execute("SELECT * FROM steps WHERE episode_id=? ORDER BY step LIMIT ?", (episode_id, limit))
+        out = []
+        for r in rows.fetchall():
+            d = dict(r)
+            for k in ("start_pose", "ball", "pose", "pose2", "trials"):
+                if k in d and isinstance(d[k], str):
+                    d[k] = json.loads(d[k])
+            out.append(d)
+        return out
+
+    @locked
+    def close(self) -> None:
+        self.db.close()

@@ -1,0 +1,130 @@
+"""The learner service: store every transition, train after each complete episode, publish weights.
+
+- ``learner/ingest`` (queryable): transitions and episode-end records in; the
+  reply acknowledges the items that are durable.
+- after an episode is complete (its end record and all its transitions are
+  stored) one NFQ cycle runs on every sample of that run, and the new
+  versioned weights are checkpointed, then published on ``learner/weights``.
+- ``learner/weights`` (queryable): the latest weights; ``learner/policy``:
+  Q-values for given states.
+- on restart: resumes from the store and the latest checkpoint.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from pathlib import Path
+
+from teleolearn import contract as c
+from teleolearn.bus import Bus
+from teleolearn.config import Config
+from teleolearn.learner import nfq
+from teleolearn.learner.store import LearnerStore
+from teleolearn.qnet import QNetwork
+from teleolearn.service_main import run_service
+from teleolearn.task import Task
+
+log = logging.getLogger("teleolearn.learner")
+
+
+class Learner:
+    def __init__(self, cfg: Config, bus: Bus):
+        self.cfg, self.bus = cfg, bus
+        self.task = Task(cfg.task)
+        self.store = LearnerStore(Path(cfg.store.data_dir) / "learner.sqlite")
+        self.lock = threading.Lock()  # guards self.current / self.message
+        self.wake = threading.Event()
+        self.current: QNetwork | None = None
+        self.current_run: str = ""
+        self.message: c.Weights | None = None
+        latest = self.store.latest_checkpoint()
+        if latest is not None:
+            self.message, self.current_run = latest
+            self.current = QNetwork.from_message(self.message, self.task)
+            log.info("resumed from checkpoint v%d (run %s)", self.message.version, self.current_run)
+        self.pub = bus.publisher(bus.keys.learner_weights)
+        bus.serve(bus.keys.learner_ingest, self.on_ingest, c.IngestRequest)
+        bus.serve(bus.keys.learner_weights, self.on_weights_query, c.WeightsQuery)
+        bus.serve(bus.keys.learner_policy, self.on_policy, c.PolicyQuery)
+
+    def on_ingest(self, msg: c.IngestRequest) -> c.IngestReply:
+        acked, rejected = self.store.ingest(msg.items)
+        if any(isinstance(i, c.EpisodeEnd) for i in msg.items) or acked:
+            self.wake.set()
+        return c.IngestReply(acked=acked, rejected=rejected)
+
+    def on_weights_query(self, _msg: c.WeightsQuery) -> c.Message:
+        with self.lock:
+            return self.message if self.message is not None else c.ErrorReply(error="no weights yet")
+
+    def on_policy(self, msg: c.PolicyQuery) -> c.Message:
+        with self.lock:
+            net = self.current
+        if net is None:
+            return c.ErrorReply(error="no policy yet")
+        return c.PolicyReply(q=net.q(msg.states).tolist(), version=net.version)
+
+    def train_pending(self) -> bool:
+        pending = self.store.complete_untrained()
+        if not pending:
+            return False
+        run_id = pending[-1][0]
+        done = [(r, e) for r, e, _ in pending if r == run_id]
+        # A new run learns from scratch; the store keeps every run's samples.
+        current = self.current if run_id == self.current_run else None
+        samples = self.store.samples(run_id)
+        cycle = self.store.episodes_trained(run_id)
+        try:
+            if self.cfg.learner.train:
+                net, stats = nfq.train_cycle(samples, current, self.cfg.learner, self.task, cycle)
+            else:  # the control arm: the same pipeline with an untrained network
+                fresh = nfq.new_network(self.cfg.learner, self.task.n_actions, self.cfg.learner.seed + cycle)
+                net = QNetwork(fresh, self.task, self.cfg.learner.output_scale)
+                stats = {"samples": len(samples), "patterns": 0, "mse": float("nan"), "weight_max": 0.0, "trained": False}
+        except Exception:
+            # Marked as failed (-1) so that it is not retried in a loop; the samples stay stored
+            # and the next complete episode trains on all of them again.
+            log.exception("training cycle failed; keeping the previous weights")
+            self.store.mark_trained(done, -1)
+            return True
+        net.version = self.store.next_version()
+        msg = net.to_message(trained_on=len(samples), episodes=cycle + 1)
+        self.store.save_checkpoint(msg, run_id, stats)
+        self.store.mark_trained(done, net.version)
+        with self.lock:
+            self.current, self.current_run, self.message = net, run_id, msg
+        self.pub.put(c.encode(msg))
+        log.info("weights v%d: %d samples, %d patterns, mse %.3g, |w|max %.3g", net.version, stats["samples"],
+                 stats["patterns"], stats["mse"], stats["weight_max"])
+        return True
+
+    def run(self, stop: threading.Event) -> None:
+        if self.message is not None:
+            self.pub.put(c.encode(self.message))
+        while not stop.is_set():
+            self.wake.wait(0.5)
+            self.wake.clear()
+            while not stop.is_set() and self.train_pending():
+                pass
+
+    def close(self) -> None:
+        self.store.close()
+
+
+def serve(cfg: Config, bus: Bus, stop: threading.Event) -> None:
+    learner = Learner(cfg, bus)
+    bus.announce()
+    log.info("learner up: %d transitions stored", learner.store.count())
+    try:
+        learner.run(stop)
+    finally:
+        learner.close()
+
+
+def main(argv: list[str] | None = None) -> None:
+    run_service("learner", serve, argv)
+
+
+if __name__ == "__main__":
+    main()

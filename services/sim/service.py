@@ -1,0 +1,143 @@
+"""The sim service: one fidelity per robot instance, served through the contract.
+
+Per robot (``SimConfig.robots``, e.g. "operator" and "eval"): a queryable
+for act, reset and snapshot, and a publisher of State messages (after every
+action, and at the display rate while walking). Every executed action is
+appended to the sim's own log (``<data>/sim-<robot>.log``, one JSON line per
+action), the ground truth that tests check the learner's store against.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from teleolearn import contract as c
+from teleolearn.bus import Bus
+from teleolearn.config import Config
+from teleolearn.sim.fidelity import Fidelity, make_fidelity
+from teleolearn.task import Task, relative
+from teleolearn.service_main import run_service
+
+log = logging.getLogger("teleolearn.sim")
+
+
+class Robot:
+    """One robot instance: its fidelity, its keys, its state sequence."""
+
+    def __init__(self, name: str, cfg: Config, bus: Bus, seed: int, realtime: bool, log_dir: Path):
+        self.name, self.cfg, self.bus = name, cfg, bus
+        self.task = Task(cfg.task)
+        self.fidelity: Fidelity = make_fidelity(cfg.sim, seed)
+        self.rng = np.random.default_rng(seed + 1)
+        self.realtime = realtime
+        self.seq = 0
+        self.duration = 0.0
+        self.t = 0.0
+        self.tag = ""
+        self.lock = threading.Lock()  # one action at a time per robot
+        self.pub = bus.publisher(bus.keys.sim_state(name))
+        self.action_log = open(log_dir / f"sim-{name}.log", "a", buffering=1)
+        robot, ball = self.task.random_start(self.rng)
+        self.fidelity.reset(robot, ball)
+        bus.serve(bus.keys.sim_act(name), self.on_act, c.ActRequest)
+        bus.serve(bus.keys.sim_reset(name), self.on_reset, c.ResetRequest)
+        bus.serve(bus.keys.sim_snapshot(name), self.on_snapshot, c.SnapshotRequest)
+
+    def state(self, pose=None, walking: bool = False, fell: bool = False, recovered: str = "") -> c.State:
+        pose = self.fidelity.pose if pose is None else pose
+        ball = self.fidelity.ball
+        d, a = relative(pose, ball)
+        self.seq += 1
+        return c.State(
+            robot=self.name, seq=self.seq, t=self.t, pose=tuple(pose), ball=tuple(ball), distance=d, angle=a,
+            fallen=fell, falls=self.fidelity.falls, recovered=recovered, walking=walking,
+            fidelity=self.fidelity.name, physics=self.fidelity.physics, duration=self.duration, tag=self.tag,
+        )
+
+    def on_snapshot(self, _msg: c.SnapshotRequest) -> c.State:
+        with self.lock:  # a snapshot reflects only completed actions
+            return self.state()
+
+    def on_reset(self, msg: c.ResetRequest) -> c.Message:
+        with self.lock:
+            if msg.pose is not None and msg.ball is not None:
+                pose, ball = msg.pose, msg.ball
+            elif msg.pose is None and msg.ball is None:
+                rng = np.random.default_rng(msg.seed) if msg.seed is not None else self.rng
+                pose, ball = self.task.random_start(rng)
+            else:
+                return c.ErrorReply(error="reset needs both pose and ball, or neither (random start)")
+            self.fidelity.reset(pose, ball)
+            self.duration = 0.0
+            st = self.state()
+            self.pub.put(c.encode(st))
+            return st
+
+    def on_act(self, msg: c.ActRequest) -> c.Message:
+        if not self.lock.acquire(blocking=False):
+            return c.ErrorReply(error=f"robot {self.name} is still walking")
+        try:
+            t0 = time.monotonic()
+
+            def on_pose(pose, t_action):
+                if self.realtime:  # pace the display to the walk
+                    lag = t_action - (time.monotonic() - t0)
+                    if lag > 0:
+                        time.sleep(lag)
+                self.pub.put(c.encode(self.state(pose=pose, walking=True)))
+
+            res = self.fidelity.act(tuple(msg.move), on_pose)
+            if self.realtime:
+                lag = res.duration - (time.monotonic() - t0)
+                if lag > 0:
+                    time.sleep(lag)
+            self.t += res.duration
+            self.duration = res.duration
+            self.tag = msg.tag
+            st = self.state(fell=res.fell, recovered=res.recovered)
+            self.action_log.write(json.dumps({
+                "tag": msg.tag, "action": msg.action, "move": list(msg.move), "pose": list(res.pose),
+                "duration": res.duration, "fell": res.fell, "seq": st.seq,
+            }) + "\n")
+            os.fsync(self.action_log.fileno())
+            self.pub.put(c.encode(st))
+            return st
+        finally:
+            self.lock.release()
+
+    def close(self) -> None:
+        self.fidelity.close()
+        self.action_log.close()
+
+
+def serve(cfg: Config, bus: Bus, stop: threading.Event) -> None:
+    data = Path(cfg.store.data_dir)
+    data.mkdir(parents=True, exist_ok=True)
+    robots = []
+    for i, name in enumerate(cfg.sim.robots):
+        # The operator's robot walks at the configured pace; the evaluation robot is headless and fast.
+        realtime = cfg.sim.pace == "realtime" and name != "eval"
+        robots.append(Robot(name, cfg, bus, cfg.sim.seed * 1000 + i, realtime, data))
+    fid = robots[0].fidelity
+    if not fid.physics:
+        log.warning("sim fidelity %s is NOT PHYSICS (%s)", fid.name, getattr(fid, "source", ""))
+    bus.announce()
+    log.info("sim up: robots %s, fidelity %s, pace %s", list(cfg.sim.robots), cfg.sim.fidelity, cfg.sim.pace)
+    stop.wait()
+    for r in robots:
+        r.close()
+
+
+def main(argv: list[str] | None = None) -> None:
+    run_service("sim", serve, argv)
+
+
+if __name__ == "__main__":
+    main()
