@@ -1,0 +1,129 @@
+"""WebSocket fan-out: one bounded queue per client, a replay ring for resume.
+
+Every frame the gateway streams is one JSON text ``{"seq", "kind", "data"}``
+serialised once and shared by every client. ``seq`` increases by one per
+frame within one gateway process (``boot`` names the process). A client
+that reconnects with ``since=<seq>&boot=<boot>`` gets the frames it missed
+replayed from the ring, or, when they are gone (or the gateway restarted),
+a fresh snapshot.
+
+Each client has its own bounded queue; when a slow client's queue is full
+its backlog is thrown away and replaced by one ``resync`` snapshot, so a
+slow phone costs the others nothing and never grows memory.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import threading
+import time
+import uuid
+from collections import deque
+from typing import Any, Callable
+
+RESYNC = object()  # queue marker: send a snapshot instead of the backlog
+
+
+def dumps(obj: Any) -> str:
+    return json.dumps(obj, separators=(",", ":"), allow_nan=False)
+
+
+class Client:
+    __slots__ = ("id", "queue", "dropped", "resyncs", "sent", "connected_at", "role", "client_id", "ws")
+
+    def __init__(self, maxsize: int, role: str = "viewer", client_id: str = ""):
+        self.id = uuid.uuid4().hex[:8]
+        self.queue: asyncio.Queue = asyncio.Queue(maxsize)
+        self.dropped = 0  # frames thrown away because this client was slow
+        self.resyncs = 0
+        self.sent = 0
+        self.connected_at = time.time()
+        self.role = role
+        self.client_id = client_id
+        self.ws = None
+
+
+class Hub:
+    def __init__(self, queue_size: int = 256, ring_size: int = 4096):
+        self.boot = uuid.uuid4().hex[:12]
+        self.queue_size = queue_size
+        self.ring: deque[tuple[int, str]] = deque(maxlen=ring_size)
+        self.seq = 0
+        self.clients: set[Client] = set()
+        self.loop: asyncio.AbstractEventLoop | None = None
+        self._lock = threading.Lock()
+        self.frames = 0
+        self.on_frame: list[Callable[[str, Any], None]] = []  # loop-thread observers (caches)
+
+    def bind(self, loop: asyncio.AbstractEventLoop) -> None:
+        self.loop = loop
+
+    # ---- producing frames ------------------------------------------------
+    def post(self, kind: str, data: Any) -> None:
+        """Thread-safe: queue one frame for every client (called from Zenoh threads)."""
+        loop = self.loop
+        if loop is None or loop.is_closed():
+            return
+        data_json = dumps(data)  # serialise off the event loop
+        with self._lock:  # keeps frames in the order they were posted
+            try:
+                loop.call_soon_threadsafe(self._emit, kind, data, data_json)
+            except RuntimeError:  # loop closed while shutting down
+                pass
+
+    def emit(self, kind: str, data: Any) -> None:
+        """Loop thread only."""
+        self._emit(kind, data, dumps(data))
+
+    def _emit(self, kind: str, data: Any, data_json: str) -> None:
+        for obs in self.on_frame:
+            obs(kind, data)
+        self.seq += 1
+        text = f'{{"seq":{self.seq},"kind":"{kind}","data":{data_json}}}'
+        self.ring.append((self.seq, text))
+        self.frames += 1
+        for client in self.clients:
+            q = client.queue
+            try:
+                q.put_nowait(text)
+            except asyncio.QueueFull:
+                n = q.qsize()
+                while not q.empty():
+                    q.get_nowait()
+                client.dropped += n
+                client.resyncs += 1
+                q.put_nowait(RESYNC)
+
+    # ---- clients ---------------------------------------------------------
+    def attach(self, client: Client, since: int | None, boot: str | None) -> tuple[bool, list[str]]:
+        """Register a client; returns (resumed, frames to replay). Loop thread only."""
+        self.clients.add(client)
+        if since is None or boot != self.boot or since > self.seq:
+            return False, []
+        if since == self.seq:
+            return True, []
+        if not self.ring or self.ring[0][0] > since + 1:
+            return False, []  # the frames it missed are no longer held
+        return True, [text for seq, text in self.ring if seq > since]
+
+    def detach(self, client: Client) -> None:
+        self.clients.discard(client)
+
+    def kick(self) -> int:
+        """Close every stream (loop thread): clients see a dropped connection and reconnect."""
+        n = 0
+        for client in list(self.clients):
+            if client.ws is not None:
+                asyncio.ensure_future(client.ws.close(code=1012, reason="gateway dropped the stream"))
+                n += 1
+        return n
+
+    def stats(self) -> dict:
+        return {
+            "clients": len(self.clients),
+            "frames": self.frames,
+            "seq": self.seq,
+            "boot": self.boot,
+            "dropped": sum(c.dropped for c in self.clients),
+        }

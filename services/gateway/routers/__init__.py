@@ -1,0 +1,23 @@
+"""The REST API, one router per resource, and the WebSocket stream."""
+
+from __future__ import annotations
+
+import functools
+
+import anyio
+
+from teleolearn.bus import QueryFailed
+
+from ..errors import ApiError
+
+
+async def ask(fn, *args, service: str = "arbiter", **kwargs):
+    """Run a blocking bus query in a worker thread; no answer becomes 503."""
+    try:
+        return await anyio.to_thread.run_sync(functools.partial(fn, *args, **kwargs))
+    except QueryFailed as e:
+        raise ApiError(503, f"the {service} did not answer: {e}", service=service) from None
+
+
+def gw(request):
+    return request.app.state.gw

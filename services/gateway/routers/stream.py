@@ -1,0 +1,84 @@
+"""WS /ws: the live stream (states, arbiter events, health, weights, seat).
+
+Query parameters: ``token`` (viewer or operator), ``client_id`` (the same
+id the client sends as X-Client-Id: an open stream keeps its control seat),
+and, on reconnect, ``since`` (the last ``seq`` seen) and ``boot`` (the
+``boot`` of the hello it got). Frames: ``hello`` first (``resumed`` says
+whether the missed frames follow), then a ``snapshot`` unless resumed, then
+live frames ``state``, ``event``, ``health``, ``weights``, ``status``,
+``seat``. A client that fell too far behind gets a ``snapshot`` with
+``resync: true`` in place of its backlog. Send ``ping`` to get ``pong``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+
+from fastapi import APIRouter, WebSocket, WebSocketDisconnect
+
+from ..auth import role_of
+from ..hub import RESYNC, Client, dumps
+
+router = APIRouter()
+PONG = '{"seq":null,"kind":"pong","data":{}}'
+
+
+def _snapshot_text(g, client_id: str, resync: bool = False) -> str:
+    data = g.backend.snapshot(client_id or None)
+    data["resync"] = resync
+    return dumps({"seq": g.hub.seq, "kind": "snapshot", "data": data})
+
+
+async def _sender(ws: WebSocket, client: Client, g) -> None:
+    q = client.queue
+    while True:
+        item = await q.get()
+        if item is RESYNC:
+            item = _snapshot_text(g, client.client_id, resync=True)
+        await ws.send_text(item)
+        client.sent += 1
+
+
+@router.websocket("/ws")
+async def stream(ws: WebSocket, token: str | None = None, client_id: str = "", since: int | None = None,
+                 boot: str | None = None) -> None:
+    g = ws.app.state.gw
+    token = token or ws.headers.get("x-token") or ws.headers.get("authorization", "").removeprefix("Bearer ")
+    role = role_of(token, g.operator_token, g.viewer_token)
+    await ws.accept()
+    if role is None:
+        await ws.close(code=4401, reason="a valid token is needed")
+        return
+    client_id = client_id[:64]
+    client = Client(g.hub.queue_size, role, client_id)
+    client.ws = ws
+    resumed, replay = g.hub.attach(client, since, boot)
+    first = [dumps({"seq": g.hub.seq if not resumed else since, "kind": "hello",
+                    "data": {"boot": g.hub.boot, "resumed": resumed, "role": role, "head": g.hub.seq,
+                             "replayed": len(replay)}})]
+    first += replay if resumed else [_snapshot_text(g, client_id)]
+    if role == "operator" and client_id:
+        g.seat.stream_opened(client_id)
+    sender = None
+    try:
+        for text in first:
+            await ws.send_text(text)
+        sender = asyncio.create_task(_sender(ws, client, g))
+        while True:
+            msg = await ws.receive_text()
+            if msg.strip() == "ping" or msg.strip() == '{"type":"ping"}':
+                try:
+                    client.queue.put_nowait(PONG)
+                except asyncio.QueueFull:
+                    pass
+    except (WebSocketDisconnect, RuntimeError):
+        pass
+    finally:
+        g.hub.detach(client)
+        if role == "operator" and client_id:
+            g.seat.stream_closed(client_id)
+        if sender is not None:
+            sender.cancel()
+            with contextlib.suppress(BaseException):
+                await sender
