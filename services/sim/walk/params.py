@@ -1,0 +1,34 @@
+"""The walk's parameters: step timing, step limits, CoM height, feedback gains."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass
+class WalkParams:
+    # timing (s); placo's DCM/LIPM pattern generator samples the plan at single_support / timesteps
+    single_support: float = 0.30
+    single_support_timesteps: int = 10
+    double_support_ratio: float = 0.3  # of single_support
+    startend_ratio: float = 1.5  # start and end double support, in double supports
+    planned_timesteps: int = 200
+    # geometry (m): placo's ZMP polygon is smaller than the real 0.16 x 0.088 sole (trap 1: overlap clipping)
+    com_height: float = 0.26
+    trunk_pitch: float = 0.0
+    foot_height: float = 0.02
+    feet_spacing: float = 0.10
+    foot_length: float = 0.12
+    foot_width: float = 0.06
+    zmp_margin: float = 0.01
+    # NAO-like step limits (m, rad)
+    max_dx_forward: float = 0.07
+    max_dx_backward: float = 0.04
+    max_dy: float = 0.05
+    max_dtheta: float = 0.4
+    # control
+    control_dt: float = 0.01  # IK and actuator targets every control_dt
+    # replanning from the measured pose: skip when the target moved less than this
+    replan_min_m: float = 0.003
+    replan_min_rad: float = 0.01
+    settle_s: float = 0.3
