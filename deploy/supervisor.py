@@ -126,7 +126,10 @@ class Supervisor:
         return ch
 
     def service_argv(self, name: str) -> list[str]:
-        return [sys.executable, "-m", self.modules[name], "--config", str(self.config_file), "--instance", f"{name}-{os.getpid()}"]
+        """A module name runs with -m; a path to a .py file (e.g. examples/numpy_learner.py) runs as a script."""
+        target = self.modules[name]
+        head = [sys.executable, target] if target.endswith(".py") else [sys.executable, "-m", target]
+        return head + ["--config", str(self.config_file), "--instance", f"{name}-{os.getpid()}"]
 
     def start(self, timeout: float = 60.0) -> None:
         if self.start_router:

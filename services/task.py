@@ -15,7 +15,9 @@ from teleolearn.config import EvalConfig, TaskConfig
 
 
 def wrap_angle(a: float) -> float:
-    """Map an angle to [-pi, pi)."""
+    """Map an angle to [-pi, pi); angles already there are returned unchanged (no rounding)."""
+    if -math.pi <= a < math.pi:
+        return a
     return (a + math.pi) % (2 * math.pi) - math.pi
 
 
@@ -74,7 +76,7 @@ class Task:
         return robot, ball
 
 
-def test_spots(cfg: EvalConfig) -> list[tuple[tuple[float, float, float], tuple[float, float]]]:
+def evaluation_spots(cfg: EvalConfig) -> list[tuple[tuple[float, float, float], tuple[float, float]]]:
     """Fixed (robot pose, ball) pairs: robot at the origin facing +x, ball at d and bearing."""
     spots = []
     for d in cfg.spot_distances_m:

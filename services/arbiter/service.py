@@ -28,7 +28,7 @@ from teleolearn.bus import Bus, QueryFailed
 from teleolearn.config import Config
 from teleolearn.qnet import QNetwork
 from teleolearn.service_main import run_service
-from teleolearn.task import Task, test_spots
+from teleolearn.task import Task, evaluation_spots
 
 log = logging.getLogger("teleolearn.arbiter")
 
@@ -461,7 +461,7 @@ class Arbiter:
         version = self.current_version()
         trials = []
         cap = self.cfg.eval.cost_cap
-        for i, (pose, ball) in enumerate(test_spots(self.cfg.eval)):
+        for i, (pose, ball) in enumerate(evaluation_spots(self.cfg.eval)):
             st = self.sim_query(self.keys.sim_reset("eval"), c.ResetRequest(pose=pose, ball=ball))
             cost, steps, success, path = 0.0, 0, False, [tuple(st.pose)]
             while cost < cap - 1e-9:

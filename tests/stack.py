@@ -1,0 +1,90 @@
+"""Start a real stack for a test: a Zenoh router in this process, services as subprocesses.
+
+Each stack has its own loopback port, namespace and data folder, so tests
+never see each other or a running `make up`.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+import uuid
+from pathlib import Path
+
+from teleolearn import config as config_mod
+from teleolearn import contract as c
+from teleolearn.bus import Bus, open_router
+from teleolearn.deploy.supervisor import Supervisor, free_port
+from teleolearn.teleop.scripted import ScriptedOperator, ZenohTransport, drive
+
+
+class Stack:
+    def __init__(self, data_dir: Path, sets: list[str] = (), services=("sim", "learner", "arbiter"),
+                 modules: dict[str, str] | None = None, profile: str = "default"):
+        port = free_port()
+        self.cfg = config_mod.load(profile, sets=[
+            "sim.fidelity=kinematic", "sim.pace=fast", "arbiter.wait_for_evaluation=true", *sets,
+        ])
+        self.cfg.bus.namespace = "t" + uuid.uuid4().hex[:10]
+        self.cfg.bus.connect = [f"tcp/127.0.0.1:{port}"]
+        self.router = open_router(self.cfg.bus.connect)
+        self.sup = Supervisor(self.cfg, data_dir, services, start_router=False, modules=modules, quiet=True)
+        self.data_dir = Path(data_dir)
+        self.bus: Bus | None = None
+        self.events: list[c.Message] = []
+        self.operator_stop = threading.Event()
+        self.operator_thread: threading.Thread | None = None
+
+    def __enter__(self) -> "Stack":
+        try:
+            self.sup.start(timeout=60)
+            self.bus = Bus(self.cfg.bus, "test")
+            self.bus.subscribe(self.bus.keys.arbiter_events, self.events.append)
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self.operator_stop.set()
+        if self.operator_thread:
+            self.operator_thread.join(10)
+        if self.bus:
+            self.bus.close()
+        self.sup.stop()
+        self.router.close()
+
+    # ---- helpers -----------------------------------------------------------
+    def control(self, op: str, **kw) -> c.ControlReply:
+        return self.bus.query(self.bus.keys.arbiter_control, c.ControlRequest(op=op, **kw), c.ControlReply)
+
+    def history(self, what: str, **kw) -> list[dict]:
+        reply = self.bus.query(self.bus.keys.arbiter_history, c.HistoryQuery(what=what, **kw), c.HistoryReply)
+        assert reply.ok, reply.error
+        return reply.rows
+
+    def start_operator(self, profile: str = "expert") -> None:
+        op = ScriptedOperator(profile, len(self.cfg.task.actions))
+        transport = ZenohTransport(self.bus)
+        self.operator_thread = threading.Thread(target=drive, args=(op, transport, self.operator_stop), daemon=True)
+        self.operator_thread.start()
+
+    def wait(self, predicate, timeout: float, what: str, poll: float = 0.2):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            value = predicate()
+            if value:
+                return value
+            time.sleep(poll)
+        raise TimeoutError(f"timed out after {timeout:.0f} s waiting for {what}")
+
+    def status(self) -> dict:
+        return self.control("status").status
+
+    def sim_log(self, robot: str = "operator") -> list[dict]:
+        path = self.data_dir / f"sim-{robot}.log"
+        return [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.exists() else []
