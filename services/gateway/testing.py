@@ -1,0 +1,63 @@
+"""Helpers for the gateway's tests and benchmark: free ports, a router, uvicorn in a thread."""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+import uuid
+
+import uvicorn
+
+from teleolearn.config import BusConfig, Config
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def loopback_config(endpoint: str, namespace: str | None = None) -> Config:
+    cfg = Config()
+    cfg.bus = BusConfig(namespace=namespace or f"gw{uuid.uuid4().hex[:10]}", connect=[endpoint])
+    cfg.gateway.host = "127.0.0.1"
+    cfg.gateway.port = free_port()
+    cfg.gateway.operator_token = "op-" + uuid.uuid4().hex[:12]
+    cfg.gateway.viewer_token = "view-" + uuid.uuid4().hex[:12]
+    return cfg
+
+
+class ServerThread:
+    """uvicorn serving ``app`` on 127.0.0.1:port in a background thread."""
+
+    def __init__(self, app, port: int, host: str = "127.0.0.1"):
+        self.server = uvicorn.Server(uvicorn.Config(app, host=host, port=port, log_level="warning",
+                                                    ws_per_message_deflate=False, lifespan="on"))
+        self.thread = threading.Thread(target=self.server.run, name="uvicorn", daemon=True)
+        self.url = f"http://{host}:{port}"
+
+    def start(self, timeout: float = 10.0) -> "ServerThread":
+        self.thread.start()
+        end = time.monotonic() + timeout
+        while not self.server.started:
+            if time.monotonic() > end or not self.thread.is_alive():
+                raise RuntimeError("uvicorn did not start")
+            time.sleep(0.02)
+        return self
+
+    def call(self, fn, *args):
+        """Run fn(*args) on the server's event loop and return its result."""
+        import concurrent.futures
+
+        fut: concurrent.futures.Future = concurrent.futures.Future()
+        gw = self.app_state()
+        gw.hub.loop.call_soon_threadsafe(lambda: fut.set_result(fn(*args)))
+        return fut.result(timeout=5)
+
+    def app_state(self):
+        return self.server.config.app.state.gw
+
+    def stop(self) -> None:
+        self.server.should_exit = True
+        self.thread.join(timeout=10)
