@@ -1,0 +1,426 @@
+"""Gateway REST and WebSocket API against a stand-in backbone (teleolearn.gateway.fake).
+
+Every endpoint, bad inputs, tokens, the 409 rule, the one-operator control
+seat, the stream's snapshot / resume / bounded queues. The end-to-end tests
+against the real services are in test_gateway_e2e.py.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import time
+import warnings
+
+import pytest
+
+warnings.filterwarnings("ignore", message=".*httpx.*")
+from fastapi.testclient import TestClient  # noqa: E402
+
+from teleolearn.bus import Bus, open_router  # noqa: E402
+from teleolearn.gateway.app import create_app  # noqa: E402
+from teleolearn.gateway.fake import FakeBackbone  # noqa: E402
+from teleolearn.gateway.hub import RESYNC, Client, Hub  # noqa: E402
+from teleolearn.gateway.seat import Seat, SeatTaken  # noqa: E402
+from teleolearn.gateway.testing import free_port, loopback_config  # noqa: E402
+
+pytestmark = pytest.mark.timeout(60)
+
+
+@pytest.fixture(scope="module")
+def stack():
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    router = open_router([ep])
+    cfg = loopback_config(ep)
+    fake = FakeBackbone(cfg)
+    app = create_app(cfg, status_poll_s=0.5)
+    with TestClient(app) as client:
+        deadline = time.monotonic() + 10
+        while not app.state.gw.backend.alive_now("arbiter") and time.monotonic() < deadline:
+            time.sleep(0.05)
+        yield {"cfg": cfg, "fake": fake, "client": client, "app": app}
+    fake.close()
+    router.close()
+
+
+def op(stack, cid="alice", name=None):
+    return {"Authorization": f"Bearer {stack['cfg'].gateway.operator_token}", "X-Client-Id": cid,
+            "X-Operator": name or cid}
+
+
+def viewer(stack):
+    return {"Authorization": f"Bearer {stack['cfg'].gateway.viewer_token}", "X-Client-Id": "watcher"}
+
+
+def fresh_episode(stack, cid="alice"):
+    cl = stack["client"]
+    fake = stack["fake"]
+    fake.walk_s = 0.0
+    fake.paused = False
+    path = "/api/episode/reset" if fake.episode_id else "/api/episode/start"
+    r = cl.post(path, headers=op(stack, cid))
+    assert r.status_code == 200, r.text
+    wait_for(lambda: fake.episode_id and stack["app"].state.gw.backend.current().get("episode_id") == fake.episode_id)
+    return fake.episode_id
+
+
+def wait_for(pred, timeout=5.0):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if pred():
+            return True
+        time.sleep(0.01)
+    raise AssertionError("condition not met in time")
+
+
+# ---- tokens -----------------------------------------------------------------
+
+def test_tokens(stack):
+    cl, cfg = stack["client"], stack["cfg"]
+    r = cl.get("/api/state")
+    assert r.status_code == 401 and "token" in r.json()["detail"]
+    assert r.headers.get("www-authenticate") == "Bearer"
+    assert cl.get("/api/state", headers={"Authorization": "Bearer nope"}).status_code == 401
+    assert cl.get(f"/api/state?token={cfg.gateway.viewer_token}").status_code == 200
+    assert cl.get("/api/state", headers={"X-Token": cfg.gateway.operator_token}).status_code == 200
+    assert cl.get("/api/info", headers=viewer(stack)).json()["role"] == "viewer"
+    assert cl.get("/api/info", headers=op(stack)).json()["role"] == "operator"
+    # a viewer reads but never drives
+    for method, path, body in [("post", "/api/command", {"step": 0, "action": 0}), ("post", "/api/episode/start", None),
+                               ("put", "/api/schedule", {"mode": "operator"}), ("post", "/api/seat", None)]:
+        r = getattr(cl, method)(path, headers=viewer(stack), **({"json": body} if body else {}))
+        assert r.status_code == 403, (path, r.text)
+        assert "viewer" in r.json()["detail"]
+
+
+def test_config_needs_distinct_tokens(stack):
+    cfg = loopback_config("tcp/127.0.0.1:1")
+    cfg.gateway.viewer_token = cfg.gateway.operator_token
+    with pytest.raises(ValueError):
+        create_app(cfg)
+    cfg.gateway.operator_token = ""
+    with pytest.raises(ValueError):
+        create_app(cfg)
+
+
+# ---- commands and the 409 rule ------------------------------------------------
+
+def test_command_accepted_then_stale_step_409(stack):
+    cl = stack["client"]
+    ep = fresh_episode(stack)
+    r = cl.post("/api/command", headers=op(stack), json={"step": 0, "action": "walk", "episode_id": ep})
+    assert r.status_code == 200, r.text
+    assert r.json() == {"accepted": True, "episode_id": ep, "step": 0, "action": 0, "action_name": "walk",
+                        "decided_by": "operator"}
+    assert stack["fake"].commands[-1].operator == "alice"
+    r = cl.post("/api/command", headers=op(stack), json={"step": 0, "action": "walk", "episode_id": ep})
+    assert r.status_code == 409
+    assert "step 0" in r.json()["detail"] and r.json()["accepted"] is False
+    # the episode id defaults to the current one; an action by index
+    wait_for(lambda: stack["app"].state.gw.backend.current()["step"] == 1)
+    r = cl.post("/api/command", headers=op(stack), json={"step": 1, "action": 2})
+    assert r.status_code == 200 and r.json()["action_name"] == "right"
+
+
+def test_command_for_another_episode_409(stack):
+    cl = stack["client"]
+    fresh_episode(stack)
+    r = cl.post("/api/command", headers=op(stack), json={"step": 0, "action": 1, "episode_id": "not-this-one"})
+    assert r.status_code == 409 and "episode" in r.json()["detail"]
+
+
+def test_command_while_walking_409(stack):
+    cl = stack["client"]
+    ep = fresh_episode(stack)
+    stack["fake"].walk_s = 0.5
+    try:
+        assert cl.post("/api/command", headers=op(stack), json={"step": 0, "action": 0, "episode_id": ep}).status_code == 200
+        r = cl.post("/api/command", headers=op(stack), json={"step": 1, "action": 0, "episode_id": ep})
+        assert r.status_code == 409 and "walking" in r.json()["detail"]
+        # walking states reach the stream cache
+        wait_for(lambda: (stack["app"].state.gw.backend.state or {}).get("walking") is True, 2.0)
+    finally:
+        wait_for(lambda: not stack["fake"].walking, 3.0)
+        stack["fake"].walk_s = 0.0
+
+
+def test_command_while_paused_409(stack):
+    cl = stack["client"]
+    ep = fresh_episode(stack)
+    assert cl.post("/api/episode/pause", headers=op(stack)).json()["status"]["paused"] is True
+    r = cl.post("/api/command", headers=op(stack), json={"step": 0, "action": 0, "episode_id": ep})
+    assert r.status_code == 409 and "paused" in r.json()["detail"]
+    assert cl.post("/api/episode/resume", headers=op(stack)).json()["status"]["paused"] is False
+    assert cl.post("/api/command", headers=op(stack), json={"step": 0, "action": 0, "episode_id": ep}).status_code == 200
+
+
+@pytest.mark.parametrize("body,needle", [
+    ({"action": 0}, "step"),
+    ({"step": -1, "action": 0}, "step"),
+    ({"step": "zero", "action": 0}, "step"),
+    ({"step": 0}, "action"),
+    ({"step": 0, "action": "jump"}, "unknown action"),
+    ({"step": 0, "action": 7}, "out of range"),
+    ({"step": 0, "action": -1}, "out of range"),
+    ({"step": 0, "action": 0, "colour": "red"}, "colour"),
+    ({"step": 0, "action": 0, "operator": ""}, "operator"),
+    ([1, 2], "body"),
+])
+def test_command_bad_body_422(stack, body, needle):
+    r = stack["client"].post("/api/command", headers=op(stack), json=body)
+    assert r.status_code == 422, r.text
+    assert needle in r.json()["detail"], r.json()
+
+
+def test_command_not_json_422(stack):
+    h = dict(op(stack), **{"Content-Type": "application/json"})
+    r = stack["client"].post("/api/command", headers=h, content=b"{not json")
+    assert r.status_code == 422 and "JSON" in r.json()["detail"]
+
+
+# ---- the control seat ---------------------------------------------------------
+
+def test_one_operator_holds_control(stack):
+    cl = stack["client"]
+    ep = fresh_episode(stack, "alice")
+    r = cl.post("/api/command", headers=op(stack, "bob", "Bob"), json={"step": 0, "action": 0, "episode_id": ep})
+    assert r.status_code == 423
+    assert r.json()["holder"] == "alice" and "alice" in r.json()["detail"]
+    for path in ("/api/episode/pause", "/api/episode/reset"):
+        assert cl.post(path, headers=op(stack, "bob")).status_code == 423
+    assert cl.put("/api/schedule", headers=op(stack, "bob"), json={"mode": "ramp"}).status_code == 423
+    assert cl.post("/api/seat", headers=op(stack, "bob")).status_code == 423
+    # everyone sees who has it
+    seen = cl.get("/api/seat", headers=viewer(stack)).json()
+    assert seen["held"] and seen["holder"] == "alice" and not seen["yours"]
+    assert cl.get("/api/seat", headers=op(stack, "alice")).json()["yours"] is True
+    # bob cannot release alice's seat; alice can
+    assert cl.delete("/api/seat", headers=op(stack, "bob")).json()["held"] is True
+    assert cl.delete("/api/seat", headers=op(stack, "alice")).json()["held"] is False
+    r = cl.post("/api/seat", headers=op(stack, "bob"), json={"name": "Bob B."})
+    assert r.status_code == 200 and r.json()["yours"] and r.json()["holder"] == "Bob B."
+    assert cl.post("/api/command", headers=op(stack, "bob"), json={"step": 0, "action": 0, "episode_id": ep}).status_code == 200
+    assert cl.post("/api/episode/pause", headers=op(stack, "alice")).status_code == 423
+    cl.delete("/api/seat", headers=op(stack, "bob"))
+
+
+def test_seat_lease_and_streams():
+    now = [1000.0]
+    seat = Seat(lease_s=10, clock=lambda: now[0])
+    seat.acquire("a", "A")
+    with pytest.raises(SeatTaken):
+        seat.acquire("b", "B")
+    now[0] += 11
+    assert seat.describe()["held"] is False  # lease over: free
+    seat.acquire("a", "A")
+    seat.stream_opened("a")
+    now[0] += 100
+    with pytest.raises(SeatTaken):  # an open stream keeps the seat
+        seat.acquire("b", "B")
+    seat.stream_closed("a")
+    now[0] += 5
+    with pytest.raises(SeatTaken):  # room to reconnect
+        seat.acquire("b", "B")
+    now[0] += 6
+    assert seat.acquire("b", "B").client_id == "b"
+
+
+# ---- episodes, schedule, history, health, weights, docs -------------------------
+
+def test_episode_control(stack):
+    cl = stack["client"]
+    fresh_episode(stack)
+    r = cl.post("/api/episode/start", headers=op(stack))
+    assert r.status_code == 409 and "already" in r.json()["detail"]
+    for opn in ("pause", "resume", "reset"):
+        r = cl.post(f"/api/episode/{opn}", headers=op(stack))
+        assert r.status_code == 200 and r.json()["ok"], r.text
+    r = cl.post("/api/episode/explode", headers=op(stack))
+    assert r.status_code == 422 and "op" in r.json()["detail"]
+
+
+def test_schedule(stack):
+    cl = stack["client"]
+    assert cl.get("/api/schedule", headers=viewer(stack)).json()["mode"] in ("operator", "gated", "ramp", "agent")
+    r = cl.put("/api/schedule", headers=op(stack), json={"mode": "ramp", "ramp_episodes": 10})
+    assert r.status_code == 200 and r.json()["mode"] == "ramp" and r.json()["ramp_episodes"] == 10
+    assert cl.get("/api/schedule", headers=viewer(stack)).json()["mode"] == "ramp"
+    for bad in ({"mode": "random"}, {"mode": "ramp", "ramp_episodes": 0}, {"mode": "gated", "agent_share": 2},
+                {"mode": "gated", "speed": 1}, {}):
+        r = cl.put("/api/schedule", headers=op(stack), json=bad)
+        assert r.status_code == 422, (bad, r.text)
+    cl.put("/api/schedule", headers=op(stack), json={"mode": "operator"})
+
+
+def test_history(stack):
+    cl = stack["client"]
+    fake = stack["fake"]
+    ep = fresh_episode(stack)
+    cl.post("/api/command", headers=op(stack), json={"step": 0, "action": 0, "episode_id": ep})
+    wait_for(lambda: len([s for s in fake.steps if s["episode_id"] == ep]) == 1)
+    runs = cl.get("/api/runs", headers=viewer(stack)).json()
+    assert runs["count"] >= 1 and runs["rows"][0]["run_id"] == fake.run_id
+    assert cl.get("/api/episodes", headers=viewer(stack)).status_code == 200
+    assert cl.get(f"/api/runs/{fake.run_id}/episodes", headers=viewer(stack)).status_code == 200
+    assert cl.get(f"/api/runs/{fake.run_id}/evaluations", headers=viewer(stack)).status_code == 200
+    assert cl.get("/api/evaluations", headers=viewer(stack)).json() == {"rows": [], "count": 0}
+    steps = cl.get(f"/api/episodes/{ep}/steps", headers=viewer(stack)).json()
+    assert steps["count"] == 1 and steps["rows"][0]["decided_by"] == "operator"
+    r = cl.get("/api/runs/nope/episodes", headers=viewer(stack))
+    assert r.status_code == 404 and "unknown run" in r.json()["detail"]
+    assert cl.get("/api/runs?limit=0", headers=viewer(stack)).status_code == 422
+    assert cl.get("/api/runs?limit=lots", headers=viewer(stack)).status_code == 422
+
+
+def test_state_health_weights_info(stack):
+    cl = stack["client"]
+    ep = fresh_episode(stack)
+    st = cl.get("/api/state", headers=viewer(stack)).json()
+    assert st["current"]["episode_id"] == ep and st["current"]["step"] == 0 and st["current"]["who"] == "operator"
+    assert st["state"]["robot"] == "operator" and st["arbiter_reachable"] is True and st["walking"] is False
+    h = cl.get("/api/health", headers=viewer(stack)).json()
+    assert h["services"]["arbiter"]["up"] and h["services"]["sim"]["up"] and h["services"]["gateway"]["up"]
+    assert h["services"]["learner"] == {"up": False, "instances": []} and h["all_up"] is False
+    r = cl.get("/api/weights", headers=viewer(stack))
+    assert r.status_code == 503 and "learner" in r.json()["detail"]
+    info = cl.get("/api/info", headers=viewer(stack)).json()
+    assert [a["name"] for a in info["actions"]] == ["walk", "left", "right"]
+    assert info["goal_distance_m"] == 0.5
+
+
+def test_weights_from_learner(stack):
+    """Weights published by a learner show up (version only, never the raw floats)."""
+    from teleolearn import contract as c
+
+    cfg = stack["cfg"]
+    bus = Bus(cfg.bus, "learner", "t")
+    try:
+        bus.announce()
+        pub = bus.publisher(bus.keys.learner_weights)
+        w = c.Weights(version=7, layers=[5, 2, 1], activations=["sigmoid", "linear"], n_actions=3,
+                      data=bytes(8 * (5 * 2 + 2 + 2 + 1)))
+        backend = stack["app"].state.gw.backend
+
+        def seen():
+            bus.publish(pub, w)
+            return (backend.weights or {}).get("version") == 7
+        wait_for(seen)
+        r = stack["client"].get("/api/weights", headers=viewer(stack)).json()
+        assert r["version"] == 7 and r["layers"] == [5, 2, 1] and "data" not in r
+        assert stack["client"].get("/api/health", headers=viewer(stack)).json()["weights_version"] == 7
+    finally:
+        bus.close()
+
+
+def test_docs_and_page(stack):
+    cl = stack["client"]
+    assert cl.get("/docs").status_code == 200
+    spec = cl.get("/openapi.json").json()
+    for path in ("/api/command", "/api/state", "/api/episode/{op}", "/api/schedule", "/api/runs", "/api/episodes",
+                 "/api/evaluations", "/api/health", "/api/weights", "/api/seat"):
+        assert path in spec["paths"], path
+    assert "409" in spec["paths"]["/api/command"]["post"]["responses"]
+    page = cl.get("/")
+    assert page.status_code == 200 and "teleolearn" in page.text and 'data-action="walk"' in page.text
+    assert cl.get("/static/app.js").status_code == 200
+    assert cl.get("/healthz").json() == {"ok": True}
+
+
+# ---- the stream ------------------------------------------------------------------
+
+def frames(ws, n, kinds=None, timeout=5.0):
+    out = []
+    end = time.monotonic() + timeout
+    while len(out) < n and time.monotonic() < end:
+        f = json.loads(ws.receive_text())
+        if kinds is None or f["kind"] in kinds:
+            out.append(f)
+    return out
+
+
+def test_stream_needs_token(stack):
+    from starlette.websockets import WebSocketDisconnect
+
+    with stack["client"].websocket_connect("/ws?token=wrong") as ws:
+        with pytest.raises(WebSocketDisconnect) as e:
+            ws.receive_text()
+        assert e.value.code == 4401
+
+
+def test_stream_snapshot_events_and_resume(stack):
+    cl, cfg = stack["client"], stack["cfg"]
+    ep = fresh_episode(stack)
+    with cl.websocket_connect(f"/ws?token={cfg.gateway.viewer_token}&client_id=w1") as ws:
+        hello, snap = frames(ws, 2)
+        assert hello["kind"] == "hello" and hello["data"]["resumed"] is False and hello["data"]["role"] == "viewer"
+        assert snap["kind"] == "snapshot" and snap["data"]["current"]["episode_id"] == ep
+        assert snap["data"]["state"]["robot"] == "operator" and snap["data"]["health"]["arbiter"]["up"]
+        boot = hello["data"]["boot"]
+        cl.post("/api/command", headers=op(stack), json={"step": 0, "action": 0, "episode_id": ep})
+        got = frames(ws, 3, kinds={"state", "event"})
+        kinds = [(f["kind"], f["data"].get("type")) for f in got]
+        assert ("state", "state") in kinds and ("event", "step") in kinds and ("event", "turn") in kinds
+        last = got[-1]["seq"]
+        ws.send_text("ping")
+        assert frames(ws, 1, kinds={"pong"})
+    # while away: one more step
+    cl.post("/api/command", headers=op(stack), json={"step": 1, "action": 1, "episode_id": ep})
+    wait_for(lambda: stack["app"].state.gw.backend.current()["step"] == 2)
+    with cl.websocket_connect(f"/ws?token={cfg.gateway.viewer_token}&since={last}&boot={boot}") as ws:
+        hello = frames(ws, 1)[0]
+        assert hello["data"]["resumed"] is True and hello["data"]["replayed"] >= 3
+        missed = frames(ws, hello["data"]["replayed"])
+        assert [f["seq"] for f in missed] == list(range(last + 1, last + 1 + len(missed)))
+        assert any(f["data"].get("type") == "step" and f["data"]["step"] == 1 for f in missed)
+    # another gateway process (boot) or frames no longer held: a fresh snapshot instead
+    with cl.websocket_connect(f"/ws?token={cfg.gateway.viewer_token}&since={last}&boot=other") as ws:
+        hello, snap = frames(ws, 2)
+        assert hello["data"]["resumed"] is False and snap["kind"] == "snapshot"
+
+
+def test_hub_bounded_queue_resyncs_slow_client():
+    async def run():
+        hub = Hub(queue_size=4, ring_size=8)
+        hub.bind(asyncio.get_running_loop())
+        slow, fast = Client(4), Client(4)
+        hub.attach(slow, None, None)
+        hub.attach(fast, None, None)
+        for i in range(10):
+            hub.emit("state", {"i": i})
+            while not fast.queue.empty():  # the fast client keeps up
+                fast.queue.get_nowait()
+        assert slow.queue.qsize() <= 4 and slow.resyncs >= 1 and slow.dropped > 0
+        items = [slow.queue.get_nowait() for _ in range(slow.queue.qsize())]
+        assert RESYNC in items
+        assert fast.dropped == 0
+        # resume from the ring, or not when too old / another boot
+        c3 = Client(4)
+        ok, replay = hub.attach(c3, 7, hub.boot)
+        assert ok and [json.loads(t)["seq"] for t in replay] == [8, 9, 10]
+        assert hub.attach(Client(4), 1, hub.boot) == (False, [])
+        assert hub.attach(Client(4), 7, "another") == (False, [])
+        assert hub.attach(Client(4), 10, hub.boot) == (True, [])
+        assert hub.attach(Client(4), 99, hub.boot) == (False, [])
+
+    asyncio.run(run())
+
+
+def test_arbiter_gone_503():
+    """With nobody serving the arbiter's keys the gateway answers 503 quickly, never hangs."""
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    router = open_router([ep])
+    try:
+        cfg = loopback_config(ep)
+        app = create_app(cfg)
+        app_ = app
+        with TestClient(app_) as cl:
+            h = {"Authorization": f"Bearer {cfg.gateway.operator_token}"}
+            t0 = time.monotonic()
+            r = cl.post("/api/command", headers=h, json={"step": 0, "action": 0})
+            assert r.status_code == 503 and "arbiter" in r.json()["detail"]
+            assert cl.get("/api/schedule", headers=h).status_code == 503
+            st = cl.get("/api/state", headers=h).json()
+            assert st["arbiter_reachable"] is False and st["state"] is None
+            assert time.monotonic() - t0 < 8
+    finally:
+        router.close()
