@@ -130,6 +130,9 @@ class SimConfig:
     display_hz: float = 10.0
     ball_radius_m: float = 0.05
     seed: int = 0
+    # dynamic fidelity (MuJoCo NAO): physics step, and the floor's friction drawn at each reset
+    physics_dt: float = 0.005
+    friction: tuple[float, float] = (0.8, 1.1)
 
 
 @dataclass
