@@ -1,0 +1,4 @@
+"""The thesis's experiment, headless: runs through the real services, baselines, statistics, the report.
+
+    python -m teleolearn.experiment [--full] [--seeds N] [--episodes N] [--name NAME] ...
+"""
