@@ -29,9 +29,10 @@ def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 class NaoWorld:
-    def __init__(self, timestep: float = 0.002, friction: float = 1.0, ball_radius: float = 0.05, scene: Path = SCENE):
+    def __init__(self, timestep: float | None = None, friction: float = 1.0, ball_radius: float = 0.05, scene: Path = SCENE):
         self.model = mujoco.MjModel.from_xml_path(str(scene))
-        self.model.opt.timestep = timestep
+        if timestep:
+            self.model.opt.timestep = timestep
         self.data = mujoco.MjData(self.model)
         m = self.model
         self.key = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, "stand")
@@ -45,6 +46,8 @@ class NaoWorld:
         robot_geoms = [g for g in range(m.ngeom) if m.geom_contype[g] == 2]
         self.soles = np.array(sorted(soles))
         self.body_geoms = np.array(sorted(set(robot_geoms) - soles))  # touching the floor = fallen
+        self._body_mask = np.zeros(m.ngeom, dtype=bool)
+        self._body_mask[self.body_geoms] = True
         self.actuator_joints = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, m.actuator_trnid[a, 0]) for a in range(m.nu)]
         self.set_friction(friction)
         self.set_ball_radius(ball_radius)
@@ -114,8 +117,7 @@ class NaoWorld:
         n = self.data.ncon
         if n == 0:
             return False
-        g = self.data.contact.geom[:n]
-        return bool(np.isin(g, self.body_geoms).any())
+        return bool(self._body_mask[self.data.contact.geom[:n]].any())
 
     def fallen(self) -> bool:
         return self.tilt() > FALL_TILT_RAD or self.body_on_floor()

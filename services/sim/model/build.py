@@ -25,6 +25,7 @@ FACTS = HERE.parent / "data" / "nao" / "nao_h25_v5.json"
 
 LEG = ("HipYawPitch", "HipRoll", "HipPitch", "KneePitch", "AnklePitch", "AnkleRoll")
 KP_LEG = float(__import__("os").environ.get("NAO_KP_LEG", 200))
+DAMP_LEG = float(__import__("os").environ.get("NAO_DAMP_LEG", 1))
 MIN_MASS = 0.001  # the 2 g grippers are 2e-6 kg in the source: too light for a stable step
 
 # Sole box (m): 0.16 long, 0.088 wide, 0.01 thick, underside at the sole frame,
@@ -159,13 +160,13 @@ def build_mjcf(facts: dict, stand_pose: dict) -> str:
         "     Conventions follow MuJoCo Menagerie: robot here with default classes, scene.xml adds floor, light, ball. -->",
         '<mujoco model="nao_h25_v5">',
         '  <compiler angle="radian" autolimits="true"/>',
-        '  <option integrator="implicitfast" timestep="0.002"/>',
+        '  <option integrator="implicitfast" timestep="0.005"/>',
         "  <default>",
         '    <default class="nao">',
         '      <joint damping="0.2" armature="0.005" frictionloss="0.0"/>',
         '      <geom contype="2" conaffinity="1" condim="3" friction="1.0 0.005 0.0001" rgba="0.92 0.92 0.9 1" group="2"/>',
         '      <site group="4" rgba="1 0 0 0.5"/>',
-        f'      <default class="leg"><joint/><position kp="{KP_LEG}"/></default>',
+        f'      <default class="leg"><joint/><position kp="{KP_LEG}" dampratio="{DAMP_LEG}"/></default>',
         '      <default class="arm"><joint/><position kp="20"/></default>',
         '      <default class="hand"><joint/><position kp="2"/></default>',
         '      <default class="sole"><geom type="box" condim="4" priority="1" friction="1.0 0.02 0.0001" rgba="0.3 0.3 0.35 1" group="3"/></default>',
@@ -256,8 +257,12 @@ def build_urdf(facts: dict) -> str:
                    f'<origin xyz="{fmt(j["xyz"])}" rpy="0 0 0"/><axis xyz="{fmt(j["axis"])}"/>'
                    f'<limit lower="{j["lower"]}" upper="{j["upper"]}" effort="{j["effort_Nm"]}" velocity="{j["velocity_rad_s"]}"/></joint>')
     # the frames the walk engine needs: trunk, left_foot, right_foot (soles)
-    extra = {"trunk": ("torso", (0, 0, 0))}
+    # (and left_hip_yaw, head_base, head_pitch, camera, which placo's HumanoidRobot measures)
+    extra = {"trunk": ("torso", (0, 0, 0)), "left_hip_yaw": ("LPelvis", (0, 0, 0)),
+             "head_base": ("Neck", (0, 0, 0)), "head_pitch": ("Head", (0, 0, 0))}
     for f in facts["frames"]:
+        if f["name"] == "CameraTop_frame":
+            extra["camera"] = (f["parent"], f["xyz"])
         if f["name"] == "l_sole":
             extra["left_foot"] = (f["parent"], f["xyz"])
         if f["name"] == "r_sole":

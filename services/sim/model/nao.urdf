@@ -56,8 +56,16 @@
   <joint name="RHand" type="revolute"><parent link="r_wrist"/><child link="r_gripper"/><origin xyz="0.05775 0 -0.01213" rpy="0 0 0"/><axis xyz="1 0 0"/><limit lower="0.0" upper="1.0" effort="0.292" velocity="8.33"/></joint>
   <link name="trunk"/>
   <joint name="trunk_fixed" type="fixed"><parent link="torso"/><child link="trunk"/><origin xyz="0 0 0" rpy="0 0 0"/></joint>
+  <link name="left_hip_yaw"/>
+  <joint name="left_hip_yaw_fixed" type="fixed"><parent link="LPelvis"/><child link="left_hip_yaw"/><origin xyz="0 0 0" rpy="0 0 0"/></joint>
+  <link name="head_base"/>
+  <joint name="head_base_fixed" type="fixed"><parent link="Neck"/><child link="head_base"/><origin xyz="0 0 0" rpy="0 0 0"/></joint>
+  <link name="head_pitch"/>
+  <joint name="head_pitch_fixed" type="fixed"><parent link="Head"/><child link="head_pitch"/><origin xyz="0 0 0" rpy="0 0 0"/></joint>
   <link name="left_foot"/>
   <joint name="left_foot_fixed" type="fixed"><parent link="l_ankle"/><child link="left_foot"/><origin xyz="0 0 -0.04511" rpy="0 0 0"/></joint>
   <link name="right_foot"/>
   <joint name="right_foot_fixed" type="fixed"><parent link="r_ankle"/><child link="right_foot"/><origin xyz="0 0 -0.04511" rpy="0 0 0"/></joint>
+  <link name="camera"/>
+  <joint name="camera_fixed" type="fixed"><parent link="Head"/><child link="camera"/><origin xyz="0.05871 0 0.06364" rpy="0 0 0"/></joint>
 </robot>

@@ -4,13 +4,13 @@
      Conventions follow MuJoCo Menagerie: robot here with default classes, scene.xml adds floor, light, ball. -->
 <mujoco model="nao_h25_v5">
   <compiler angle="radian" autolimits="true"/>
-  <option integrator="implicitfast" timestep="0.002"/>
+  <option integrator="implicitfast" timestep="0.005"/>
   <default>
     <default class="nao">
       <joint damping="0.2" armature="0.005" frictionloss="0.0"/>
       <geom contype="2" conaffinity="1" condim="3" friction="1.0 0.005 0.0001" rgba="0.92 0.92 0.9 1" group="2"/>
       <site group="4" rgba="1 0 0 0.5"/>
-      <default class="leg"><joint/><position kp="200.0"/></default>
+      <default class="leg"><joint/><position kp="200.0" dampratio="1.0"/></default>
       <default class="arm"><joint/><position kp="20"/></default>
       <default class="hand"><joint/><position kp="2"/></default>
       <default class="sole"><geom type="box" condim="4" priority="1" friction="1.0 0.02 0.0001" rgba="0.3 0.3 0.35 1" group="3"/></default>

@@ -56,42 +56,43 @@ class MoveToController:
         self.world.data.ctrl[:] = self.targets()
 
     def _anchor(self) -> np.ndarray:
-        """World -> plan frame, from the support foot (or both feet in double support)."""
-        side = self.engine.support_side()
-        TL, TR = self.engine.feet()
-        if side == "left":
-            return TL @ np.linalg.inv(planar(*self.world.foot(0)))
-        if side == "right":
-            return TR @ np.linalg.inv(planar(*self.world.foot(1)))
+        """World -> plan frame, from the robot frame (both feet on the floor)."""
         return self.engine.robot_frame() @ np.linalg.inv(planar(*self.world.pose()))
 
+    def _bias(self, move) -> np.ndarray:
+        # the overshoot is along the final heading, in proportion to the forward part of the move
+        return planar(-self.p.final_bias_m * max(-1.0, min(1.0, move[0] / 0.05)), 0.0, 0.0)
+
     def move_to(self, move, on_pose: OnPose | None = None, display_hz: float = 0.0,
-                max_s: float = 15.0) -> WalkResult:
+                max_s: float = 15.0, on_tick: Callable[[float], None] | None = None) -> WalkResult:
         w, e = self.world, self.engine
         t0 = w.time
         start = w.pose()
         target_world = apply_move(start, move)
         self.hold_stand()
-        e.start(tuple(move))
-        T_target = planar(*target_world)
+        bias = self._bias(move)
+        e.start(to_planar(planar(*move) @ bias))
+        T_target = planar(*target_world) @ bias
         display_dt = 1.0 / display_hz if display_hz > 0 else math.inf
         next_display = display_dt
         fell = False
         replans = 0
-        last_phase = None
+        replanned_phase = False
         ctrl = w.data.ctrl
         while e.t < e.t_end:
             e.tick()
             ctrl[:] = self.targets()
+            if on_tick is not None:
+                on_tick(w.time - t0)
             w.step(self.substeps)
-            if self.replanning and e.can_retarget():
-                phase = e.support_side()
-                if phase != last_phase and phase != "both":
-                    last_phase = phase
-                    if e.retarget(self._anchor() @ T_target):
-                        replans += 1
-            elif not e.can_retarget():
-                last_phase = None if e.support_side() == "both" else last_phase
+            if e.support_side() == "both":
+                replanned_phase = False
+            elif self.replanning and not replanned_phase and e.can_retarget():
+                # a foot has just lifted: the robot frame measured as the double support ends
+                # re-anchors the plan frame on the world, and the remaining steps are corrected
+                replanned_phase = True
+                if e.retarget(self._anchor() @ T_target):
+                    replans += 1
             if w.fallen():
                 fell = True
                 break

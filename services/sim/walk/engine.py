@@ -168,17 +168,48 @@ class WalkEngine:
         return self.trajectory is not None and self.walk.can_replan_supports(self.trajectory, self.t)
 
     def retarget(self, target: np.ndarray) -> bool:
-        """Replan the remaining footsteps to a new plan-frame target (from the measured pose)."""
+        """Correct the remaining footsteps towards a new plan-frame target (from the measured pose).
+
+        The footsteps still to be placed are moved rigidly by the correction
+        (``target`` from the old target), the foot on the ground stays, and the
+        CoM trajectory is replanned from now (``WalkPatternGenerator.replan``,
+        in the original trajectory's time). The step count never changes, so
+        the walk cannot re-target forever and step in place (WALKING.md's
+        trap); corrections below ``replan_min_*`` are ignored, and a
+        correction is capped at ``replan_max_m`` / ``replan_max_rad``.
+        """
         if not self.can_retarget():
             return False
         dx, dy, dth = to_planar(np.linalg.inv(self.target) @ target)
         if math.hypot(dx, dy) < self.p.replan_min_m and abs(dth) < self.p.replan_min_rad:
-            return False  # stop rule: do not chase millimetres (it steps in place forever)
-        self.target = target
-        self.planner.configure(*self._foot_targets(target))
-        supports = self.walk.replan_supports(self.planner, self.trajectory, self.t, self.t)
+            return False
+        scale = min(1.0, self.p.replan_max_m / max(1e-9, math.hypot(dx, dy)))
+        dth = max(-self.p.replan_max_rad, min(self.p.replan_max_rad, dth))
+        target = self.target @ planar(dx * scale, dy * scale, dth)
+        correction = target @ np.linalg.inv(self.target)
+        supports = self._remaining_supports()
+        planted = [f.frame for f in supports[0].footsteps]
+        moved = 0
+        for support in list(supports)[1:]:
+            for f in support.footsteps:
+                if not any(np.allclose(f.frame, P, atol=1e-9) for P in planted):
+                    f.frame = correction @ f.frame
+                    moved += 1
+        if moved == 0:
+            return False
         self.trajectory = self.walk.replan(supports, self.trajectory, self.t)
+        self.target = target
         return True
+
+    def _remaining_supports(self):
+        """The current plan's supports from the one under the robot now on."""
+        allsup = list(self.trajectory.get_supports())
+        now = self.trajectory.get_support(self.t).t_start
+        i = max(k for k, sp in enumerate(allsup) if sp.t_start <= now + 1e-9)
+        out = placo.Supports()
+        for sp in allsup[i:]:
+            out.append(sp)
+        return out
 
     @property
     def t_end(self) -> float:

@@ -29,6 +29,12 @@ class WalkParams:
     # control
     control_dt: float = 0.01  # IK and actuator targets every control_dt
     # replanning from the measured pose: skip when the target moved less than this
-    replan_min_m: float = 0.003
-    replan_min_rad: float = 0.01
+    replan_min_m: float = 0.001
+    replan_min_rad: float = 0.005
+    # ... and never move the remaining footsteps by more than this at once
+    replan_max_m: float = 0.03
+    replan_max_rad: float = 0.15
+    # the last swing foot lands a little beyond its target (momentum; no replan can
+    # correct the last step): aim the plan this far short, along the move (m, robot frame)
+    final_bias_m: float = 0.0046
     settle_s: float = 0.3

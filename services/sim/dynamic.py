@@ -1,0 +1,124 @@
+"""The ``dynamic`` fidelity: the NAO walks each moveTo out with its own legs under MuJoCo physics.
+
+World (``world.py``: model, ground truth, fall detection), walk engine
+(``walk/engine.py``: footsteps, CoM, leg IK with placo) and the closed loop
+(``walk/controller.py``: joint targets to the actuators, replanning from the
+measured pose) are separate; this module is the Fidelity protocol over them:
+reset, act, falls and their recovery.
+
+Falls are detected (torso tilt beyond 40 degrees, or anything but a sole
+touching the floor), counted, and recovered by a reset to standing at the
+same place and heading — declared as ``recovered="reset_in_place"``, never
+hidden.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import numpy as np
+
+from teleolearn.config import SimConfig
+from teleolearn.sim.fidelity import ActResult, Move, OnPose, Pose
+from teleolearn.sim.walk.controller import MoveToController
+from teleolearn.sim.walk.params import WalkParams
+from teleolearn.sim.world import NaoWorld
+from teleolearn.task import wrap_angle
+
+log = logging.getLogger("teleolearn.sim.dynamic")
+
+SETTLE_AFTER_RESET_S = 0.2
+
+
+class DynamicFidelity:
+    name = "dynamic"
+    physics = True
+
+    def __init__(self, cfg: SimConfig, seed: int = 0, params: WalkParams | None = None):
+        self.cfg = cfg
+        self.rng = np.random.default_rng(seed)
+        self.world = NaoWorld(timestep=cfg.physics_dt, ball_radius=cfg.ball_radius_m)
+        self.controller = MoveToController(self.world, params=params)
+        self._falls = 0
+        self.last_recovery = ""
+        self.reset((0.0, 0.0, 0.0), (1.0, 0.0))
+
+    # ------------------------------------------------------------ protocol
+    def reset(self, pose: Pose, ball: tuple[float, float]) -> None:
+        lo, hi = self.cfg.friction
+        self.friction = float(self.rng.uniform(lo, hi)) if hi > lo else float(lo)
+        self.world.set_friction(self.friction)
+        self._stand_at((float(pose[0]), float(pose[1]), wrap_angle(float(pose[2]))), ball)
+
+    def _stand_at(self, pose: Pose, ball: tuple[float, float] | None) -> None:
+        w = self.world
+        w.reset(pose, ball)
+        self.controller.hold_stand()
+        w.step(max(1, round(SETTLE_AFTER_RESET_S / w.model.opt.timestep)))
+
+    def act(self, move: Move, on_pose: OnPose | None = None, on_tick=None) -> ActResult:
+        pre = self.check_fall()  # knocked over between actions: recover first, and say so
+        hz = self.cfg.display_hz if on_pose is not None else 0.0
+        r = self.controller.move_to(tuple(float(v) for v in move), on_pose, hz, on_tick=on_tick)
+        fell = r.fell and self.check_fall(f"during moveTo{tuple(round(float(v), 3) for v in move)}")
+        recovered = self.last_recovery if (fell or pre) else ""
+        return ActResult(pose=self.pose, duration=r.duration, fell=fell or pre, recovered=recovered)
+
+    def check_fall(self, when: str = "between actions") -> bool:
+        """Detect a fall, count it and recover; True if the robot had fallen."""
+        if not self.world.fallen():
+            return False
+        self._falls += 1
+        how = self.recover()
+        log.warning("dynamic: the robot fell %s (fall %d); recovered: %s", when, self._falls, how)
+        return True
+
+    def recover(self) -> str:
+        """Stand the robot up where it lies: same place (torso over the floor), same heading."""
+        x, y, th = self.world.torso_pose()
+        self._stand_at((x, y, th), None)
+        self.last_recovery = "reset_in_place"
+        return self.last_recovery
+
+    @property
+    def pose(self) -> Pose:
+        x, y, th = self.world.pose()
+        return (x, y, wrap_angle(th))
+
+    @property
+    def ball(self) -> tuple[float, float]:
+        return self.world.ball
+
+    @property
+    def falls(self) -> int:
+        return self._falls
+
+    @property
+    def fallen(self) -> bool:
+        return self.world.fallen()
+
+    def close(self) -> None:
+        pass
+
+    # ------------------------------------------------------------ extras
+    def push(self, force: tuple[float, float, float], seconds: float = 0.2) -> bool:
+        """Push the torso (N, world frame) for a while, then let physics run; True if it fell (tests)."""
+        w = self.world
+        w.data.xfrc_applied[w.torso, :3] = force
+        w.step(max(1, round(seconds / w.model.opt.timestep)))
+        w.data.xfrc_applied[w.torso, :3] = 0
+        for _ in range(int(2.0 / w.model.opt.timestep / 10)):
+            w.step(10)
+            if w.fallen():
+                return True
+        return False
+
+    def render(self, camera: str = "top", width: int = 320, height: int = 240) -> np.ndarray:
+        from teleolearn.sim.render import render_world
+
+        return render_world(self.world, camera, width, height)
+
+
+def heading_error(a: float, b: float) -> float:
+    return abs(math.degrees(wrap_angle(a - b)))
