@@ -169,7 +169,7 @@ def build_mjcf(facts: dict, stand_pose: dict) -> str:
         f'      <default class="leg"><joint/><position kp="{KP_LEG}" dampratio="{DAMP_LEG}"/></default>',
         '      <default class="arm"><joint/><position kp="20"/></default>',
         '      <default class="hand"><joint/><position kp="2"/></default>',
-        '      <default class="sole"><geom type="box" condim="4" priority="1" friction="1.0 0.02 0.0001" rgba="0.3 0.3 0.35 1" group="3"/></default>',
+        '      <default class="sole"><geom type="box" condim="4" priority="1" friction="1.0 0.1 0.0001" rgba="0.3 0.3 0.35 1" group="3"/></default>',
         '      <default class="visual"><geom contype="0" conaffinity="0" group="1" rgba="0.4 0.45 0.55 1"/></default>',
         '      <default class="frame"><site size="0.005"/></default>',
         f'      <default class="fsr"><site type="box" size="{fmt(FSR_HALF)}" rgba="0 0.6 1 0.3"/></default>',

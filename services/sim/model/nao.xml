@@ -13,7 +13,7 @@
       <default class="leg"><joint/><position kp="200.0" dampratio="1.0"/></default>
       <default class="arm"><joint/><position kp="20"/></default>
       <default class="hand"><joint/><position kp="2"/></default>
-      <default class="sole"><geom type="box" condim="4" priority="1" friction="1.0 0.02 0.0001" rgba="0.3 0.3 0.35 1" group="3"/></default>
+      <default class="sole"><geom type="box" condim="4" priority="1" friction="1.0 0.1 0.0001" rgba="0.3 0.3 0.35 1" group="3"/></default>
       <default class="visual"><geom contype="0" conaffinity="0" group="1" rgba="0.4 0.45 0.55 1"/></default>
       <default class="frame"><site size="0.005"/></default>
       <default class="fsr"><site type="box" size="0.035 0.025 0.008" rgba="0 0.6 1 0.3"/></default>

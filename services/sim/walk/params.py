@@ -36,5 +36,6 @@ class WalkParams:
     replan_max_rad: float = 0.15
     # the last swing foot lands a little beyond its target (momentum; no replan can
     # correct the last step): aim the plan this far short, along the move (m, robot frame)
-    final_bias_m: float = 0.0046
+    final_bias_m: float = 0.0048
+    final_bias_m_per_rad: float = 0.0045  # ... more when the move turns
     settle_s: float = 0.3
