@@ -40,6 +40,9 @@ class Keys:
     def sim_snapshot(self, robot: str) -> str:  # queryable: SnapshotRequest -> State
         return f"{self.prefix}/sim/{robot}/snapshot"
 
+    def sim_render(self, robot: str) -> str:  # queryable: RenderRequest -> RenderReply | ErrorReply
+        return f"{self.prefix}/sim/{robot}/render"
+
     # arbiter
     @property
     def arbiter_cmd(self) -> str:  # queryable: OperatorCommand -> CommandReply
@@ -380,11 +383,34 @@ class PolicyReply(Message):
     version: int = 0
 
 
+class RenderRequest(Message):
+    """A picture of one robot's world, rendered offscreen by the sim."""
+
+    TYPE: ClassVar[str] = "render"
+    type: Literal["render"] = "render"
+    camera: Literal["top", "head", "follow"] = "top"  # top-down over robot and ball | NAO's head camera | follow view
+    width: int = Field(320, ge=16, le=1280)
+    height: int = Field(240, ge=16, le=960)
+
+
+class RenderReply(Message):
+    TYPE: ClassVar[str] = "render_reply"
+    type: Literal["render_reply"] = "render_reply"
+    camera: str
+    width: int
+    height: int
+    format: Literal["png"] = "png"
+    image: bytes  # the PNG file
+    t: float = 0.0  # sim time of the picture
+    physics: bool = True  # False: the kinematic fidelity, drawn as a standing NAO put at its pose
+    fidelity: str = ""
+
+
 _ALL = [
     State, ActRequest, ResetRequest, SnapshotRequest, ErrorReply, OperatorCommand, CommandReply,
     ControlRequest, ControlReply, HistoryQuery, HistoryReply, EpisodeStart, Turn, Proposal, StepDone,
     EpisodeEnd, Evaluation, Transition, IngestRequest, IngestReply, Weights, WeightsQuery, PolicyQuery,
-    PolicyReply,
+    PolicyReply, RenderRequest, RenderReply,
 ]
 BY_TYPE: dict[str, type[Message]] = {cls.TYPE: cls for cls in _ALL}
 
