@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 import threading
 import time
 from pathlib import Path
@@ -106,7 +105,6 @@ class Robot:
                 "tag": msg.tag, "action": msg.action, "move": list(msg.move), "pose": list(res.pose),
                 "duration": res.duration, "fell": res.fell, "seq": st.seq,
             }) + "\n")
-            os.fsync(self.action_log.fileno())
             self.pub.put(c.encode(st))
             return st
         finally:

@@ -87,7 +87,7 @@ class ZenohTransport:
     def __init__(self, bus: Bus):
         self.bus = bus
         self.turns: queue.Queue = queue.Queue()
-        bus.subscribe(bus.keys.arbiter_events, self._on_event, c.Turn)
+        bus.subscribe(bus.keys.arbiter_events, self._on_event)
 
     def _on_event(self, msg: c.Message) -> None:
         if isinstance(msg, c.Turn) and msg.who == "operator":
