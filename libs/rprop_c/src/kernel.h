@@ -27,7 +27,7 @@ typedef __typeof__((V){0} < (V){0}) VI;
 
 #define LD(p) (*(const V *)(const void *)(p))
 #define ST(p, x) (*(V *)(void *)(p) = (x))
-#define SPLAT(s) ((V){0} + (REAL)(s))
+#define SPLAT(s) ((REAL)(s) - (V){0}) /* broadcast; x - 0 folds to x */
 
 static inline V SFX(vmin)(V a, V b)
 {
@@ -56,24 +56,43 @@ static inline V SFX(vexp)(V x)
     return p * (V)e;
 }
 
-static inline V SFX(vrecip)(V x)
-{
-#if defined(RP_FAST_RCP_F32) && EXP_MANT == 23
-    /* AVX-512: 14-bit reciprocal estimate + one Newton step (~1 ulp) instead of a divide. */
-    V r = (V)_mm512_rcp14_ps((__m512)x);
-    return r * (SPLAT(2) - x * r);
+#if RP_VB == 64 && defined(__AVX512F__) && !defined(RP_GENERIC_SIGMOID)
+/* AVX-512: vscalef builds 2^n * p in one instruction, vrndscale rounds, and
+ * the reciprocal is a 14-bit estimate refined by Newton steps (1 for float,
+ * 2 for double: ~1 ulp) instead of a divide. */
+#if EXP_MANT == 23
+#define VS_T __m512
+#define VS_(op) _mm512_##op##_ps
 #else
-    return SPLAT(1) / x;
+#define VS_T __m512d
+#define VS_(op) _mm512_##op##_pd
 #endif
+static inline V SFX(vsigmoid)(V z)
+{
+    VS_T u = VS_(min)(VS_(max)((VS_T)z, VS_(set1)(-EXP_LIM)), VS_(set1)(EXP_LIM));
+    VS_T n = VS_(roundscale)(VS_(mul)(u, VS_(set1)(-EXP_LOG2E)), _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC);
+    VS_T r = VS_(fnmsub)(n, VS_(set1)(EXP_C1), u); /* -u - n*C1 */
+    r = VS_(fnmadd)(n, VS_(set1)(EXP_C2), r);      /* ... - n*C2 */
+    VS_T p = (VS_T)EXP_POLY((V)r);
+    VS_T d = VS_(add)(VS_(scalef)(p, n), VS_(set1)(1));
+    VS_T y = VS_(rcp14)(d);
+    y = VS_(mul)(y, VS_(fnmadd)(d, y, VS_(set1)(2)));
+#if EXP_MANT == 52
+    y = VS_(mul)(y, VS_(fnmadd)(d, y, VS_(set1)(2)));
+#endif
+    return (V)y;
 }
-
+#undef VS_T
+#undef VS_
+#else
 /* Overflow-safe sigmoid: the exponent's argument is clamped, so no inf/NaN
  * can arise for any finite input (and for +-inf inputs). */
 static inline V SFX(vsigmoid)(V z)
 {
     V u = SFX(vmin)(SFX(vmax)(-z, SPLAT(-EXP_LIM)), SPLAT(EXP_LIM));
-    return SFX(vrecip)(SPLAT(1) + SFX(vexp)(u));
+    return SPLAT(1) / (SPLAT(1) + SFX(vexp)(u));
 }
+#endif
 
 static inline V SFX(vtanh)(V z)
 {

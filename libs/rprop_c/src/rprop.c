@@ -17,9 +17,6 @@
 #define RP_RJ 4
 #define RP_GJ 4
 #define RP_GI 4
-#ifndef RP_NO_FAST_RCP
-#define RP_FAST_RCP_F32 1
-#endif
 #elif defined(__AVX__)
 #define RP_VB 32
 #define RP_NV 2
@@ -32,6 +29,26 @@
 #define RP_RJ 4
 #define RP_GJ 2
 #define RP_GI 4
+#endif
+
+/* Denormals: saturated sigmoids make deltas of ~1e-40, and denormal arithmetic
+ * made the backward pass 5-7x slower. Every entry point flushes them to zero
+ * (FTZ + DAZ) on its threads and restores the caller's mode on return. */
+#if (defined(__x86_64__) || defined(__SSE2__)) && !defined(RP_NO_FTZ)
+#include <xmmintrin.h>
+#define RP_FTZ 1
+typedef unsigned int fpmode_t;
+static fpmode_t fp_enter(void)
+{
+    fpmode_t old = _mm_getcsr();
+    _mm_setcsr(old | 0x8040u);
+    return old;
+}
+static void fp_leave(fpmode_t old) { _mm_setcsr(old); }
+#else
+typedef int fpmode_t;
+static fpmode_t fp_enter(void) { return 0; }
+static void fp_leave(fpmode_t old) { (void)old; }
 #endif
 
 #ifndef RP_BUILD_FLAGS
@@ -143,8 +160,11 @@ const char *rp_build_info(void)
 {
     return "rprop " RP_VERSION "; flags: " RP_BUILD_FLAGS "; vector bytes " STR(RP_VB)
            "; tile " STR(RP_NV) " vectors"
-#ifdef RP_FAST_RCP_F32
-           "; float32 reciprocal: rcp14+newton"
+#if RP_VB == 64 && !defined(RP_GENERIC_SIGMOID)
+           "; AVX-512 sigmoid (scalef, rcp14+newton)"
+#endif
+#ifdef RP_FTZ
+           "; denormals flushed to zero"
 #endif
         ;
 }
@@ -433,6 +453,7 @@ static void fwd_range(fwd_job *j)
 
 static void *fwd_thread(void *arg)
 {
+    fp_enter();
     fwd_range(arg);
     return NULL;
 }
@@ -469,8 +490,11 @@ int rp_forward(const rp_net *net, const void *X, size_t n, void *Y, int threads)
         }
         started = k;
     }
-    if (rc == RP_OK)
+    if (rc == RP_OK) {
+        fpmode_t fm = fp_enter();
         fwd_range(&jobs[0]);
+        fp_leave(fm);
+    }
     for (int k = 1; k <= started; k++)
         pthread_join(tids[k], NULL);
     for (int k = 0; k < nt; k++) {
@@ -542,6 +566,7 @@ static void *worker_main(void *arg)
     worker_t *w = arg;
     grad_job *j = w->job;
     long seen = 0;
+    fp_enter();
     for (;;) {
         pthread_mutex_lock(&j->mu);
         while (j->gen == seen && !j->quit)
@@ -681,6 +706,7 @@ int rp_gradient(const rp_net *net, const void *X, const void *Y, size_t n, doubl
     if (!net || !X || !Y || !grad || n == 0 || threads < 0)
         return RP_EINVAL;
     grad_job j;
+    fpmode_t fm = fp_enter();
     int rc = job_init(&j, net, X, Y, n, threads);
     if (rc == RP_OK) {
         double e;
@@ -689,6 +715,7 @@ int rp_gradient(const rp_net *net, const void *X, const void *Y, size_t n, doubl
             *mse = e;
     }
     job_free(&j);
+    fp_leave(fm);
     return rc;
 }
 
@@ -759,6 +786,7 @@ int rp_train(rp_net *net, const void *X, const void *Y, size_t n, const rp_train
     const rp_train_params p = *params;
     grad_job j;
     double *buf = NULL;
+    fpmode_t fm = fp_enter();
     int rc = job_init(&j, net, X, Y, n, p.threads);
     if (rc != RP_OK)
         goto out;
@@ -877,6 +905,7 @@ int rp_train(rp_net *net, const void *X, const void *Y, size_t n, const rp_train
 out:
     free(buf);
     job_free(&j);
+    fp_leave(fm);
     return rc;
 }
 
