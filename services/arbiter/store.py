@@ -62,6 +62,24 @@ def locked(method):
     return inner
 
 
+class Transaction:
+    """BEGIN IMMEDIATE ... COMMIT, or ROLLBACK on any error: all of it or none of it.
+
+    (With isolation_level=None, sqlite3's own `with connection:` does not open a transaction.)
+    """
+
+    def __init__(self, db: sqlite3.Connection):
+        self.db = db
+
+    def __enter__(self):
+        self.db.execute("BEGIN IMMEDIATE")
+        return self.db
+
+    def __exit__(self, exc_type, *_):
+        self.db.execute("ROLLBACK" if exc_type else "COMMIT")
+        return False
+
+
 class ArbiterStore:
     def __init__(self, path: Path):
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -75,12 +93,12 @@ class ArbiterStore:
     # ---- runs and episodes -------------------------------------------------
     @locked
     def new_run(self, run_id: str, config: dict, seed: int) -> None:
-        with self.db:
+        with Transaction(self.db):
             self.db.execute("INSERT INTO runs VALUES (?,?,NULL,?,?)", (run_id, time.time(), json.dumps(config), seed))
 
     @locked
     def end_run(self, run_id: str) -> None:
-        with self.db:
+        with Transaction(self.db):
             self.db.execute("UPDATE runs SET ended=? WHERE run_id=?", (time.time(), run_id))
 
     @locked
@@ -89,7 +107,7 @@ class ArbiterStore:
 
     @locked
     def new_episode(self, run_id: str, episode_id: str, episode: int, share: float, pose, ball) -> None:
-        with self.db:
+        with Transaction(self.db):
             self.db.execute(
                 "INSERT INTO episodes (run_id, episode_id, episode, started, agent_share, start_pose, ball) "
                 "VALUES (?,?,?,?,?,?,?)",
@@ -109,7 +127,7 @@ class ArbiterStore:
     @locked
     def end_episode(self, end: c.EpisodeEnd) -> None:
         """Close the episode and queue its end record for the learner, in one transaction."""
-        with self.db:
+        with Transaction(self.db):
             self.db.execute(
                 "UPDATE episodes SET ended=?, reached_goal=? WHERE episode_id=?",
                 (time.time(), int(end.reached_goal), end.episode_id),
@@ -119,7 +137,7 @@ class ArbiterStore:
     # ---- steps -------------------------------------------------------------
     @locked
     def set_pending(self, episode_id: str, step: int, action: int, decided_by: str, tag: str, state: c.State) -> None:
-        with self.db:
+        with Transaction(self.db):
             self.db.execute(
                 "INSERT OR REPLACE INTO pending VALUES (?,?,?,?,?,?)",
                 (episode_id, step, action, decided_by, tag, json.dumps(state.model_dump())),
@@ -131,14 +149,14 @@ class ArbiterStore:
 
     @locked
     def clear_pending(self, episode_id: str) -> None:
-        with self.db:
+        with Transaction(self.db):
             self.db.execute("DELETE FROM pending WHERE episode_id=?", (episode_id,))
 
     @locked
     def record_step(self, t: c.Transition, truncated: bool, state2: c.State) -> None:
         """The step row, the episode's counters and the outbox row: all or nothing."""
         col = {"operator": "operator_steps", "agent": "agent_steps", "override": "override_steps"}[t.decided_by]
-        with self.db:
+        with Transaction(self.db):
             self.db.execute(
                 "INSERT INTO steps VALUES (?,?,?,?,?,?,?,?,?,?,?,?)",
                 (t.episode_id, t.step, t.a, t.decided_by, t.cost, int(t.terminal), int(truncated),
@@ -164,7 +182,7 @@ class ArbiterStore:
 
     @locked
     def mark_delivered(self, ids: list[int], status: str = "acked") -> None:
-        with self.db:
+        with Transaction(self.db):
             self.db.executemany(
                 "UPDATE outbox SET delivered=?, status=? WHERE id=?", [(time.time(), status, i) for i in ids]
             )
@@ -176,7 +194,7 @@ class ArbiterStore:
     # ---- evaluations -------------------------------------------------------
     @locked
     def record_evaluation(self, ev: c.Evaluation) -> None:
-        with self.db:
+        with Transaction(self.db):
             self.db.execute(
                 "INSERT OR REPLACE INTO evaluations VALUES (?,?,?,?,?,?,?)",
                 (ev.run_id, ev.episode, ev.weights_version, ev.avg_cost, ev.success_rate,

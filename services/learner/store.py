@@ -66,6 +66,24 @@ def locked(method):
     return inner
 
 
+class Transaction:
+    """BEGIN IMMEDIATE ... COMMIT, or ROLLBACK on any error: all of it or none of it.
+
+    (With isolation_level=None, sqlite3's own `with connection:` does not open a transaction.)
+    """
+
+    def __init__(self, db: sqlite3.Connection):
+        self.db = db
+
+    def __enter__(self):
+        self.db.execute("BEGIN IMMEDIATE")
+        return self.db
+
+    def __exit__(self, exc_type, *_):
+        self.db.execute("ROLLBACK" if exc_type else "COMMIT")
+        return False
+
+
 class LearnerStore:
     def __init__(self, path: Path):
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -80,9 +98,8 @@ class LearnerStore:
     def ingest(self, items: list) -> tuple[list[int], list[dict]]:
         """Store a batch in one transaction; returns (acked indices, rejected {index, reason})."""
         acked, rejected = [], []
-        cur = self.db.cursor()
-        cur.execute("BEGIN IMMEDIATE")
-        try:
+        with Transaction(self.db) as db:
+            cur = db.cursor()
             for i, item in enumerate(items):
                 if isinstance(item, c.Transition):
                     reason = self._put_transition(cur, item)
@@ -92,10 +109,6 @@ class LearnerStore:
                     rejected.append({"index": i, "reason": reason})
                 else:
                     acked.append(i)
-            cur.execute("COMMIT")
-        except BaseException:
-            cur.execute("ROLLBACK")
-            raise
         return acked, rejected
 
     def _put_transition(self, cur, t: c.Transition) -> str:
@@ -159,7 +172,7 @@ class LearnerStore:
 
     @locked
     def mark_trained(self, episodes: list[tuple[str, str]], version: int) -> None:
-        with self.db:
+        with Transaction(self.db):
             self.db.executemany(
                 "UPDATE episodes SET trained_version=? WHERE run_id=? AND episode_id=?",
                 [(version, r, e) for r, e in episodes],
@@ -183,7 +196,7 @@ class LearnerStore:
 
     @locked
     def save_checkpoint(self, msg: c.Weights, run_id: str, stats: dict) -> None:
-        with self.db:
+        with Transaction(self.db):
             self.db.execute(
                 "INSERT INTO checkpoints VALUES (?,?,?,?,?)",
                 (msg.version, run_id, time.time(), c.encode(msg), json.dumps(stats)),
