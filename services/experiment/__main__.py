@@ -1,0 +1,253 @@
+"""``make experiment`` / ``make experiment-full``: run, then write reports/<date>-<name>/.
+
+    python -m teleolearn.experiment [--full] [--seeds 10] [--episodes 30] [--name NAME]
+                                    [--set section.key=value ...] [--config FILE]
+
+Main runs (the project's default and the thesis's profile, side by side) go
+through the real services, one stack per seed, two stacks at a time; the
+classic NFQ baseline and the ablations run in-process (same task, learner,
+RPROP library and kinematic motion model, no services: no operator is
+involved, or thousands of cheap repetitions are needed); the dynamic
+(walking NAO) confirmation is one stack on the dynamic fidelity.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import importlib.util
+import json
+import logging
+import os
+import platform
+import shlex
+import sys
+import tempfile
+import threading
+import time
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+from pathlib import Path
+
+from teleolearn import config as config_mod
+from teleolearn.experiment import inproc, report
+from teleolearn.experiment.planner import mean_moves, optimal_steps
+from teleolearn.sim.fidelity import MOTION_MODEL_FILE
+from teleolearn.task import evaluation_spots
+
+log = logging.getLogger("teleolearn.experiment")
+
+# In-process ablations: (label, title, profile, overrides, operator). The first is the default itself,
+# so that in-process and stack numbers can be compared.
+ABLATIONS = [
+    ("inproc-default", "default (in-process)", "default", [], "expert"),
+    ("plain-targets", "plain NFQ targets on the operator's data (no eq. 6.1)", "default",
+     ["learner.modified_targets=false"], "expert"),
+    ("sigmoid-output", "sigmoid output (thesis), re-init", "default", ["learner.output=sigmoid"], "expert"),
+    ("scaled-sigmoid", "sigmoid output, targets / 10", "default",
+     ["learner.output=scaled_sigmoid", "learner.output_scale=10"], "expert"),
+    ("warm-start", "warm start (thesis), linear output", "default", ["learner.reinit_each_cycle=false"], "expert"),
+    ("thesis-inproc", "thesis profile (in-process)", "thesis", [], "expert"),
+    ("thesis-action3", "default with the thesis's literal action 3 (y = +0.1)", "default",
+     ['task.actions=[[0.25,0,0],[0.1,0.1,0.5235987755982988],[0.1,0.1,-0.5235987755982988]]'], "expert"),
+    ("ramp", "fixed ramp schedule (thesis) instead of gated", "default", ["arbiter.schedule=ramp"], "expert"),
+    ("sloppy", "sloppy operator (15 % mistakes, 8° bias)", "default", [], "sloppy"),
+    ("slow", "slow operator (1 step delay)", "default", [], "slow"),
+]
+
+
+class Progress:
+    def __init__(self, total_episodes: int):
+        self.total = total_episodes
+        self.done = 0
+        self.lock = threading.Lock()
+        self.t0 = time.monotonic()
+        self.last: dict[tuple, int] = {}
+
+    def add(self, n: int) -> None:
+        with self.lock:
+            self.done += n
+
+    def __call__(self, p: dict) -> None:
+        with self.lock:
+            key = (p["label"], p["seed"])
+            self.done += p["episode"] - self.last.get(key, 0)
+            self.last[key] = p["episode"]
+            el = time.monotonic() - self.t0
+            left = el / max(1, self.done) * max(0, self.total - self.done)
+            print(f"[{self.done}/{self.total} episodes, {el / 60:.1f} min, ~{left / 60:.1f} min left] "
+                  f"{p['label']} seed {p['seed']}: episode {p['episode']}/{p['episodes']}  MTI {p['mti']:.2f}  "
+                  f"last test cost {p['test_cost']:.2f} ({100 * p['success']:.0f} % of spots)", flush=True)
+
+
+def _inproc_job(args):
+    label, profile, sets, seed, episodes, operator, epsilon, stop_when_solved, keep_steps = args
+    logging.disable(logging.WARNING)
+    cfg = config_mod.load(profile, sets=sets)
+    return inproc.run(cfg, seed, label, episodes, operator=operator, epsilon=epsilon,
+                      stop_when_solved=stop_when_solved, keep_steps=keep_steps)
+
+
+def run_inproc_group(label, title, profile, sets, seeds, episodes, operator, pool, progress, epsilon=0.0,
+                     stop_when_solved=False, keep_steps=False) -> report.Group:
+    jobs = [(label, profile, sets, s, episodes, operator, epsilon, stop_when_solved, keep_steps) for s in seeds]
+    runs = []
+    for r in pool.map(_inproc_job, jobs):
+        runs.append(r)
+        progress.add(episodes)
+        print(f"  {title} seed {r.seed}: {len(r.evaluations)} episodes, last success "
+              f"{100 * r.evaluations[-1]['success_rate']:.0f} %, {r.wall_s:.0f} s", flush=True)
+    cfg = config_mod.load(profile, sets=sets)
+    return report.Group(label, title, runs, cfg.to_dict(), "in-process", "kinematic", episodes)
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(prog="python -m teleolearn.experiment", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--full", action="store_true", help="add the ablations and more dynamic seeds")
+    p.add_argument("--name", default=None, help="report folder name (default: quick | full)")
+    p.add_argument("--out", default="reports")
+    p.add_argument("--seeds", type=int, default=10, help="seeds per configuration (>= 10 for the report's statistics)")
+    p.add_argument("--episodes", type=int, default=30, help="episodes per run (fixed length)")
+    p.add_argument("--parallel", type=int, default=2, help="stacks (or in-process runs) at a time")
+    p.add_argument("--operator", default="expert", help="scripted operator profile for the main runs")
+    p.add_argument("--profiles", default="default,thesis", help="main configurations, comma separated")
+    p.add_argument("--nfq-cap", type=int, default=None, help="classic NFQ: episodes cap (default 40, full 100)")
+    p.add_argument("--nfq-epsilon", type=float, default=0.1)
+    p.add_argument("--nfq-seeds", type=int, default=None)
+    p.add_argument("--no-nfq", action="store_true")
+    p.add_argument("--ablation-seeds", type=int, default=10)
+    p.add_argument("--dynamic-seeds", type=int, default=None, help="default 1, full 3; 0 skips")
+    p.add_argument("--dynamic-episodes", type=int, default=None, help="episodes of a dynamic confirmation run")
+    p.add_argument("--in-process", action="store_true", help="main runs in-process too (development only)")
+    p.add_argument("--keep-data", action="store_true", help="keep each stack's data folder (logs, SQLite)")
+    config_mod.add_arguments(p)
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s: %(message)s")
+    logging.getLogger("httpx").setLevel(logging.WARNING)
+    logging.getLogger("teleolearn.sim").setLevel(logging.ERROR)  # the 'not physics' banner, once per run
+
+    t0 = time.monotonic()
+    name = args.name or ("full" if args.full else "quick")
+    date = dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d")
+    out = Path(args.out) / f"{date}-{name}"
+    seeds = list(range(1, args.seeds + 1))
+    nfq_cap = args.nfq_cap or (100 if args.full else 40)
+    nfq_seeds = list(range(1, (args.nfq_seeds or args.seeds) + 1))
+    dyn_seeds = args.dynamic_seeds if args.dynamic_seeds is not None else (3 if args.full else 1)
+    dyn_eps = args.dynamic_episodes or (15 if args.full else 10)
+    profiles = [s.strip() for s in args.profiles.split(",") if s.strip()]
+    sets = list(args.set)
+    fitted = MOTION_MODEL_FILE.exists()
+    fidelity_note = ("kinematic motion model fitted to the dynamic walk (services/sim/data/kinematic_fit.json)" if fitted
+                     else "kinematic motion model, noise only (commanded moveTo + Gaussian noise: the fit to the dynamic "
+                          "walk, services/sim/data/kinematic_fit.json, did not exist when this ran)")
+    dynamic_available = importlib.util.find_spec("teleolearn.sim.dynamic") is not None
+    base_cfg = config_mod.load(profiles[0], args.config, sets)
+    moves = mean_moves(base_cfg.task)
+    plans = optimal_steps(base_cfg.task, base_cfg.eval, moves)
+    optimal = [pl.steps for pl in plans]
+    print(f"teleolearn experiment '{name}': {len(profiles)} configurations x {len(seeds)} seeds x {args.episodes} "
+          f"episodes through the real services ({args.parallel} stacks at a time); fidelity: {fidelity_note}", flush=True)
+    print(f"optimal steps per test spot (planner, mean action model): {optimal}", flush=True)
+
+    total = len(profiles) * len(seeds) * args.episodes + (0 if args.no_nfq else len(nfq_seeds) * nfq_cap // 3)
+    if args.full:
+        total += len(ABLATIONS) * args.ablation_seeds * args.episodes
+    if dynamic_available:
+        total += dyn_seeds * dyn_eps
+    progress = Progress(total)
+    work = Path(tempfile.mkdtemp(prefix="teleolearn-experiment-"))
+    groups: list[report.Group] = []
+    titles = {"default": "default (project)", "thesis": "thesis profile"}
+
+    with ProcessPoolExecutor(args.parallel) as pool:
+        # 1. main configurations through the stack
+        if args.in_process:
+            for prof in profiles:
+                groups.append(run_inproc_group(prof, titles.get(prof, prof) + " (in-process)", prof, sets, seeds,
+                                               args.episodes, args.operator, pool, progress, keep_steps=True))
+        else:
+            from teleolearn.experiment.runner import run_stack
+
+            jobs = [(prof, s) for prof in profiles for s in seeds]
+            with ThreadPoolExecutor(args.parallel) as tp:
+                futs = {(prof, s): tp.submit(run_stack, prof, sets, s, args.episodes, prof, work, args.operator,
+                                             "kinematic", args.config, progress, 900.0, args.keep_data)
+                        for prof, s in jobs}
+                for prof in profiles:
+                    runs = [futs[(prof, s)].result() for s in seeds]
+                    for r in runs:
+                        if r.error:
+                            print(f"!! {prof} seed {r.seed} failed: {r.error}", flush=True)
+                    cfg = config_mod.load(prof, args.config, sets)
+                    groups.append(report.Group(prof, titles.get(prof, prof), runs, cfg.to_dict(), "stack", "kinematic",
+                                               args.episodes))
+        # 2. the classic NFQ baseline
+        baseline = None
+        if not args.no_nfq:
+            print(f"classic NFQ baseline (in-process, no operator, epsilon {args.nfq_epsilon}, cap {nfq_cap} episodes)",
+                  flush=True)
+            baseline = run_inproc_group("nfq", f"classic NFQ alone (ε-greedy {args.nfq_epsilon}, plain targets)", "default",
+                                        sets + ["learner.modified_targets=false"], nfq_seeds, nfq_cap, None, pool,
+                                        progress, epsilon=args.nfq_epsilon, stop_when_solved=True)
+        # 3. ablations
+        ablations = []
+        if args.full:
+            for label, title, prof, extra, op in ABLATIONS:
+                print(f"ablation: {title}", flush=True)
+                ablations.append(run_inproc_group(label, title, prof, sets + extra,
+                                                  list(range(1, args.ablation_seeds + 1)), args.episodes, op, pool,
+                                                  progress))
+    # 4. dynamic confirmation
+    if dynamic_available and dyn_seeds > 0:
+        from teleolearn.experiment.runner import run_stack
+
+        print(f"dynamic confirmation: {dyn_seeds} seed(s) x {dyn_eps} episodes on the walking NAO", flush=True)
+        druns = [run_stack(profiles[0], sets, 100 + s, dyn_eps, "dynamic", work, args.operator, "dynamic", args.config,
+                           progress, 1800.0, args.keep_data) for s in range(1, dyn_seeds + 1)]
+        cfg = config_mod.load(profiles[0], args.config, sets + ["sim.fidelity=dynamic"])
+        dyn_group = report.Group("dynamic", f"{titles.get(profiles[0], profiles[0])} on the dynamic NAO", druns,
+                                 cfg.to_dict(), "stack", "dynamic", dyn_eps)
+        ok = [r for r in druns if not r.error]
+        dynamic_note = (f"{len(ok)} of {dyn_seeds} seed(s), {dyn_eps} episodes each, on the dynamic fidelity (MuJoCo NAO "
+                        f"walking moveTo); numbers in the 'dynamic' column/summary entry."
+                        + ("" if len(ok) == dyn_seeds else " Failed: " + "; ".join(r.error for r in druns if r.error)))
+        groups.append(dyn_group)
+    elif not dynamic_available:
+        dynamic_note = "missing: the dynamic fidelity (teleolearn.sim.dynamic) is not in this build."
+    else:
+        dynamic_note = "skipped (--dynamic-seeds 0)."
+
+    spots = evaluation_spots(base_cfg.eval)
+    meta = {
+        "date": dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+        "command": "python -m teleolearn.experiment " + " ".join(shlex.quote(a) for a in (argv or sys.argv[1:])),
+        "args": vars(args), "wall_s": time.monotonic() - t0,
+        "machine": f"{platform.node()} ({os.cpu_count()} cores, {platform.python_version()})",
+        "fidelity_note": fidelity_note, "motion_model_fitted": fitted, "mean_moves": [list(m) for m in moves],
+        "main_note": ("one real stack per seed (router, sim kinematic fast, learner, arbiter, gateway as processes, "
+                      "started by deploy/supervisor.py's Supervisor with a fresh namespace, port and data folder); the "
+                      f"scripted operator ('{args.operator}') speaks the gateway's HTTP API (REST commands, WebSocket "
+                      "turns); data from the arbiter's history queries." if not args.in_process else
+                      "in-process (development mode, --in-process): no services."),
+        "baseline_note": ("in-process (no operator, so no services are needed): the same task, learner "
+                          "(teleolearn.learner.nfq with modified_targets=false), RPROP library and kinematic motion model "
+                          "(teleolearn.sim.fidelity.KinematicFidelity); random starts, ε-greedy, the same evaluation "
+                          f"after every episode; stops at the first 100 % test success or after {nfq_cap} episodes."),
+        "ablation_note": ("in-process (same task, learner, RPROP library, scripted operator and kinematic motion model as "
+                          f"the stack, no services), {args.ablation_seeds} seeds x {args.episodes} episodes each; one "
+                          "setting changed from the default per row (or a profile)."),
+        "dynamic_note": dynamic_note,
+        "goal_distance_m": base_cfg.task.goal_distance_m, "goal_angle_deg": base_cfg.task.goal_angle_deg,
+        "figure_spot": len(optimal) - 1,
+    }
+    res = report.Results(name, groups, optimal, [pl.path for pl in plans], spots, baseline, ablations, meta)
+    summ = report.build(res, out)
+    print(f"\nreport: {out}/report.md   (figure 6-2: {out}/fig6-2_test_cost.png)")
+    print(json.dumps({k: summ[k] for k in ("episodes_to_all_success", "independent_from_episode", "steps_ratio_to_optimal",
+                                           "transitions_ratio_vs_nfq", "seeds", "episodes_per_run")}, default=str))
+    print(f"done in {(time.monotonic() - t0) / 60:.1f} min")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,526 @@
+"""The report folder: report.md, PNG figures (the thesis's 6-2 to 6-5 and more), raw CSV, config.json, summary.json.
+
+``build(results, out_dir)`` takes a :class:`Results` (runs per configuration, the
+classic NFQ baseline, ablations, optimal plans, metadata) and writes
+everything; the numbers in the report are computed here from the rows, none
+is typed in.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from teleolearn.experiment import stats  # noqa: E402
+from teleolearn.experiment.inproc import RunData  # noqa: E402
+from teleolearn.task import relative  # noqa: E402
+
+THESIS = {"episodes_to_all_success": 6, "independent_from_episode": 15, "steps_after_learning": 13}
+TARGETS = {"episodes_to_all_success": 4, "independent_from_episode": 10, "steps_ratio_to_optimal": 1.1,
+           "transitions_ratio_vs_nfq": 0.5}
+
+
+@dataclass
+class Group:
+    """Runs of one configuration (seeds)."""
+
+    label: str
+    title: str
+    runs: list[RunData]
+    config: dict = field(default_factory=dict)
+    source: str = "stack"  # stack | in-process
+    fidelity: str = "kinematic"
+    cap: int = 0  # episodes per run (or the cap of a capped baseline)
+
+
+@dataclass
+class Results:
+    name: str
+    groups: list[Group]  # main configurations (default first), then the dynamic confirmation if any
+    optimal: list[int]  # optimal steps per test spot
+    optimal_paths: list[list[tuple]] = field(default_factory=list)
+    spots: list[tuple] = field(default_factory=list)  # (pose, ball) per test spot
+    baseline: Group | None = None  # classic NFQ, no operator
+    ablations: list[Group] = field(default_factory=list)
+    meta: dict = field(default_factory=dict)
+
+
+# ---- numbers ------------------------------------------------------------------
+
+def ok_runs(g: Group) -> list[RunData]:
+    return [r for r in g.runs if not r.error and r.evaluations]
+
+
+def group_summary(g: Group, optimal: list[int]) -> dict:
+    runs = ok_runs(g)
+    per = [stats.run_summary(r.episodes, r.evaluations, optimal) for r in runs]
+
+    def med(key):
+        vals = [p[key] for p in per]
+        return {"median": stats.censored_median(vals), "band95": list(stats.censored_band(vals)),
+                "per_seed": vals, "reached": sum(v is not None for v in vals), "of": len(vals)}
+
+    ratios = [p["ratio_to_optimal"]["mean"] if p["ratio_to_optimal"] else None for p in per]
+    spot_ratios = []
+    for i in range(len(optimal)):
+        col = [p["ratio_to_optimal"]["per_spot"][i] for p in per if p["ratio_to_optimal"]]
+        spot_ratios.append(stats.censored_median(col))
+    spot_steps = []
+    for i in range(len(optimal)):
+        spot_steps.append(stats.censored_median([p["steps_after_learning"][i] if p["steps_after_learning"] else None
+                                                 for p in per]))
+    return {
+        "label": g.label, "title": g.title, "source": g.source, "fidelity": g.fidelity, "seeds": len(runs),
+        "failed_runs": [f"seed {r.seed}: {r.error}" for r in g.runs if r.error],
+        "episodes_per_run": g.cap,
+        "episodes_to_all_success": med("episodes_to_all_success"),
+        "first_all_success": med("first_all_success"),
+        "independent_from_episode": med("independent_from_episode"),
+        "transitions_to_all_success": med("transitions_to_all_success"),
+        "transitions_to_first_all_success": med("transitions_to_first_all_success"),
+        "final_success_rate": med("final_success_rate"),
+        "steps_ratio_to_optimal": {"median": stats.censored_median(ratios), "band95": list(stats.censored_band(ratios)),
+                                   "per_seed": ratios, "per_spot_median": spot_ratios},
+        "steps_after_learning_median_per_spot": spot_steps,
+        "wall_s_median": float(np.median([r.wall_s for r in g.runs])) if g.runs else None,
+    }
+
+
+def summarize(res: Results) -> dict:
+    groups = {g.label: group_summary(g, res.optimal) for g in res.groups}
+    base = group_summary(res.baseline, res.optimal) if res.baseline else None
+    abl = {g.label: group_summary(g, res.optimal) for g in res.ablations}
+    main = groups[res.groups[0].label] if res.groups else None
+    ratio_nfq = None
+    if main and base:
+        a = main["transitions_to_first_all_success"]["median"]
+        b = base["transitions_to_first_all_success"]["median"]
+        if a is not None and b is not None and b > 0:
+            ratio_nfq = a / b
+        elif a is not None and b is None:
+            ratio_nfq = {"upper_bound": None if not base["transitions_to_first_all_success"] else
+                         a / max(1, _baseline_transitions_lower_bound(res.baseline))}
+    out = {
+        "name": res.name,
+        "episodes_to_all_success": main["episodes_to_all_success"]["median"] if main else None,
+        "independent_from_episode": main["independent_from_episode"]["median"] if main else None,
+        "steps_ratio_to_optimal": main["steps_ratio_to_optimal"]["median"] if main else None,
+        "transitions_ratio_vs_nfq": ratio_nfq,
+        "fidelity": res.meta.get("fidelity_note", "kinematic"),
+        "seeds": main["seeds"] if main else 0,
+        "episodes_per_run": main["episodes_per_run"] if main else 0,
+        "main_configuration": res.groups[0].label if res.groups else None,
+        "thesis": THESIS, "targets": TARGETS,
+        "optimal_steps_per_spot": res.optimal,
+        "configurations": groups, "nfq_baseline": base, "ablations": abl, "meta": res.meta,
+    }
+    return out
+
+
+def _baseline_transitions_lower_bound(g: Group) -> int:
+    """Transitions the baseline had used when it stopped unsolved (the median of the seeds')."""
+    vals = [sum(e["steps"] for e in r.episodes) for r in ok_runs(g)]
+    return int(np.median(vals)) if vals else 0
+
+
+# ---- raw data -------------------------------------------------------------------
+
+def write_csv(res: Results, out: Path) -> None:
+    groups = res.groups + ([res.baseline] if res.baseline else []) + res.ablations
+    with open(out / "episodes.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["config", "source", "fidelity", "seed", "episode", "steps", "reached_goal", "cost", "operator_steps",
+                    "agent_steps", "override_steps", "agent_share", "mti", "mtia", "transitions_cum"])
+        for g in groups:
+            for r in g.runs:
+                cum = 0
+                for e in sorted(r.episodes, key=lambda e: e["episode"]):
+                    cum += e["steps"]
+                    m = stats.mtia(e)
+                    w.writerow([g.label, g.source, g.fidelity, r.seed, e["episode"], e["steps"], e.get("reached_goal"),
+                                round(e.get("cost", 0.0), 6), e["operator_steps"], e["agent_steps"], e["override_steps"],
+                                round(e.get("agent_share", 0.0), 6), round(stats.mti(e), 6),
+                                "inf" if math.isinf(m) else round(m, 6), cum])
+    with open(out / "evaluations.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["config", "seed", "episode", "avg_cost", "success_rate", "spot", "trial_steps", "trial_cost",
+                    "trial_success"])
+        for g in groups:
+            for r in g.runs:
+                for ev in r.evaluations:
+                    for t in ev["trials"]:
+                        w.writerow([g.label, r.seed, ev["episode"], round(ev["avg_cost"], 6), ev["success_rate"], t["spot"],
+                                    t["steps"], round(t["cost"], 6), int(t["success"])])
+    with open(out / "steps.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["config", "seed", "episode", "step", "action", "decided_by", "cost", "terminal", "x", "y", "theta",
+                    "x2", "y2", "theta2", "distance2", "angle2"])
+        for g in groups:
+            for r in g.runs:
+                for s in r.steps:
+                    p, p2 = s["pose"], s["pose2"]
+                    w.writerow([g.label, r.seed, s["episode"], s["step"], s["action"], s["decided_by"], s["cost"],
+                                int(s["terminal"]), *[round(v, 5) for v in p], *[round(v, 5) for v in p2],
+                                round(s["distance"], 5), round(s["angle"], 5)])
+    with open(out / "training.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        keys = ["episode", "patterns", "samples", "epochs", "mse", "target_max", "weight_max"]
+        w.writerow(["config", "seed", *keys])
+        for g in groups:
+            for r in g.runs:
+                for t in r.train:
+                    w.writerow([g.label, r.seed, *[t.get(k) for k in keys]])
+
+
+# ---- figures ------------------------------------------------------------------
+
+COLORS = ["tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:gray",
+          "tab:olive", "tab:cyan"]
+
+
+def _band(ax, curves, color, label):
+    b = stats.curve_bands(curves)
+    x = np.arange(1, len(b["median"]) + 1)
+    ax.plot(x, b["median"], color=color, label=f"{label} (median)", lw=2)
+    ax.fill_between(x, b["lo"], b["hi"], color=color, alpha=0.2, lw=0)
+
+
+def fig_test_cost(res: Results, path: Path) -> None:
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for i, g in enumerate(res.groups):
+        _band(ax, [[e["avg_cost"] for e in sorted(r.evaluations, key=lambda e: e["episode"])] for r in ok_runs(g)],
+              COLORS[i], g.title)
+    if res.baseline:
+        _band(ax, [[e["avg_cost"] for e in r.evaluations] for r in ok_runs(res.baseline)], "tab:gray", res.baseline.title)
+    ax.axvline(THESIS["episodes_to_all_success"], color="k", ls="--", lw=1,
+               label=f"thesis: all test trials succeed after ≈{THESIS['episodes_to_all_success']} episodes")
+    ax.axvline(TARGETS["episodes_to_all_success"], color="tab:green", ls=":", lw=1,
+               label=f"target: from episode {TARGETS['episodes_to_all_success']}")
+    ax.axhline(sum(res.optimal) * 0.1 / len(res.optimal) if res.optimal else 0, color="tab:red", ls="-.", lw=1,
+               label="optimal planner (mean action model)")
+    ax.set_xlabel("episode")
+    ax.set_ylabel(f"average test cost over {len(res.optimal)} spots (cap 5)")
+    ax.set_title("Fig. 6-2: task learning performance (median and 95 % band over seeds)")
+    ax.set_ylim(0, 5.2)
+    ax.legend(fontsize=7, loc="upper right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def fig_mti(res: Results, path: Path) -> None:
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.2))
+    for i, g in enumerate(res.groups):
+        runs = ok_runs(g)
+        _band(ax1, [[stats.mti(e) for e in sorted(r.episodes, key=lambda e: e["episode"])] for r in runs], COLORS[i],
+              g.title)
+        # MTIA is infinite when the operator made no decision: plotted clipped at 20, said in the axis label.
+        _band(ax2, [[min(20.0, stats.mtia(e)) for e in sorted(r.episodes, key=lambda e: e["episode"])] for r in runs],
+              COLORS[i], g.title)
+    for ax in (ax1, ax2):
+        ax.axvline(THESIS["independent_from_episode"], color="k", ls="--", lw=1,
+                   label=f"thesis: independent after episode {THESIS['independent_from_episode']}")
+        ax.axvline(TARGETS["independent_from_episode"], color="tab:green", ls=":", lw=1,
+                   label=f"target: independent from episode {TARGETS['independent_from_episode']}")
+        ax.set_xlabel("episode")
+    ax1.set_ylabel("MTI (share of the agent's decisions)")
+    ax1.set_ylim(-0.02, 1.05)
+    ax2.set_ylabel("MTIA = MTI / HTI (∞ plotted at 20)")
+    ax1.set_title("Fig. 6-3: MTI per episode")
+    ax2.set_title("Fig. 6-3: MTIA per episode")
+    ax1.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _trial_states(trial: dict) -> tuple[list[float], list[float]]:
+    ball = trial["ball"]
+    ds, angs = [], []
+    for p in trial["path"]:
+        d, a = relative(tuple(p), tuple(ball))
+        ds.append(d)
+        angs.append(math.degrees(a))
+    return ds, angs
+
+
+def pick_run(g: Group) -> RunData | None:
+    """The seed whose episodes-to-all-success is the median (ties: lowest seed)."""
+    runs = ok_runs(g)
+    if not runs:
+        return None
+    key = [(stats.episodes_to_all_success(r.evaluations) or 10**6, r.seed) for r in runs]
+    order = sorted(range(len(runs)), key=lambda i: key[i])
+    return runs[order[len(order) // 2]]
+
+
+def fig_state(res: Results, path: Path, which: str, spot: int) -> dict:
+    """6-4 (before learning: the evaluation after episode 1) and 6-5 (after: the last one)."""
+    g = res.groups[0]
+    r = pick_run(g)
+    info = {}
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.2))
+    if r is not None:
+        evs = sorted(r.evaluations, key=lambda e: e["episode"])
+        ev = evs[0] if which == "before" else evs[-1]
+        trial = next(t for t in ev["trials"] if t["spot"] == spot)
+        ds, angs = _trial_states(trial)
+        steps = np.arange(len(ds))
+        ax1.plot(angs, ds, "-o", ms=3, color="tab:blue")
+        ax1.plot(angs[0], ds[0], "gs", label="start")
+        ax1.add_patch(plt.Rectangle((-res.meta.get("goal_angle_deg", 30), 0), 2 * res.meta.get("goal_angle_deg", 30),
+                                    res.meta.get("goal_distance_m", 0.5), color="tab:red", alpha=0.2, label="S+"))
+        ax1.plot(0, 0, "rx", ms=10)
+        ax1.set_xlabel("angle α to the ball (degrees, left positive)")
+        ax1.set_ylabel("distance to the ball (m)")
+        ax1.set_xlim(-180, 180)
+        ax1.legend(fontsize=7)
+        ax2.plot(steps, ds, "-o", ms=3, label="distance (m)")
+        ax2b = ax2.twinx()
+        ax2b.plot(steps, angs, "-s", ms=3, color="tab:orange", label="angle (deg)")
+        ax2b.set_ylabel("angle α (degrees)")
+        ax2.set_xlabel("step")
+        ax2.set_ylabel("distance (m)")
+        if which == "after":
+            ax2.axvline(THESIS["steps_after_learning"], color="k", ls="--", lw=1,
+                        label=f"thesis: {THESIS['steps_after_learning']} steps after learning")
+            ax2.axvline(res.optimal[spot], color="tab:red", ls="-.", lw=1,
+                        label=f"optimal planner: {res.optimal[spot]} steps")
+        ax2.legend(fontsize=7, loc="upper right")
+        verdict = "reached S+" if trial["success"] else "failed (cost cap)"
+        info = {"seed": r.seed, "episode": ev["episode"], "spot": spot, "steps": trial["steps"], "success": trial["success"]}
+        title = (f"Fig. 6-{4 if which == 'before' else 5}: state {which} learning — {g.title}, seed {r.seed}, "
+                 f"test spot {spot} after episode {ev['episode']}: {trial['steps']} steps, {verdict}")
+        fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return info
+
+
+def fig_paths(res: Results, path: Path) -> dict:
+    g = res.groups[0]
+    r = pick_run(g)
+    fig, axes = plt.subplots(2, max(1, (len(res.optimal) + 1) // 2), figsize=(13, 6.5))
+    axes = np.atleast_1d(axes).ravel()
+    info = {}
+    if r is not None:
+        ev = sorted(r.evaluations, key=lambda e: e["episode"])[-1]
+        info = {"seed": r.seed, "episode": ev["episode"]}
+        for t in sorted(ev["trials"], key=lambda t: t["spot"]):
+            ax = axes[t["spot"]]
+            p = np.array(t["path"])
+            ax.plot(p[:, 0], p[:, 1], "-o", ms=2.5, color="tab:blue", label=f"learned: {t['steps']} steps"
+                    + ("" if t["success"] else " (failed)"))
+            if res.optimal_paths:
+                q = np.array(res.optimal_paths[t["spot"]])
+                ax.plot(q[:, 0], q[:, 1], "--", color="tab:red", lw=1, label=f"optimal: {res.optimal[t['spot']]} steps")
+            ax.quiver(p[0, 0], p[0, 1], math.cos(p[0, 2]), math.sin(p[0, 2]), scale=8, width=0.01, color="g")
+            ax.add_patch(plt.Circle(tuple(t["ball"]), res.meta.get("goal_distance_m", 0.5), color="tab:red", alpha=0.12))
+            ax.plot(*t["ball"], "o", color="orange", ms=8)
+            ax.set_aspect("equal")
+            ax.set_title(f"spot {t['spot']}", fontsize=8)
+            ax.legend(fontsize=6, loc="best")
+            ax.tick_params(labelsize=6)
+    fig.suptitle(f"Top-down paths from every test spot after learning ({g.title}, seed {info.get('seed')}, "
+                 f"evaluation after episode {info.get('episode')}); orange: ball, shaded: within the goal distance", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return info
+
+
+def fig_ablations(res: Results, path: Path) -> None:
+    groups = res.ablations
+    if not groups:
+        return
+    n = len(groups)
+    fig, ax = plt.subplots(figsize=(9, 4.8))
+    for i, g in enumerate(groups):
+        _band(ax, [[e["success_rate"] for e in sorted(r.evaluations, key=lambda e: e["episode"])] for r in ok_runs(g)],
+              COLORS[i % len(COLORS)], g.title)
+    ax.set_xlabel("episode")
+    ax.set_ylabel("test success rate")
+    ax.set_ylim(-0.02, 1.05)
+    ax.set_title(f"Ablations ({n} settings, in-process, median and 95 % band over seeds)")
+    ax.legend(fontsize=6, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+# ---- the report -----------------------------------------------------------------
+
+def _f(v, nd=2, cap=None):
+    if v is None:
+        return f"> {cap}" if cap else "—"
+    if isinstance(v, float):
+        return f"{v:.{nd}f}".rstrip("0").rstrip(".") if nd else f"{v:.0f}"
+    return str(v)
+
+
+def _med(d, cap=None, nd=1):
+    m = d["median"]
+    lo, hi = d["band95"]
+    s = _f(m, nd, cap)
+    return f"{s} [{_f(lo, nd, cap)}, {_f(hi, nd, cap)}] ({d['reached']}/{d['of']} seeds)"
+
+
+def write_markdown(res: Results, summ: dict, out: Path, figs: dict) -> None:
+    L = []
+    m = res.meta
+    L.append(f"# {res.name}: the thesis's experiment, reproduced headless\n")
+    L.append(f"Generated {m.get('date', '')} by `{m.get('command', 'python -m teleolearn.experiment')}` in "
+             f"{_f(m.get('wall_s'), 0)} s on {m.get('machine', 'this machine')}.\n")
+    L.append("## Where the numbers come from\n")
+    L.append(f"- **Fidelity**: {summ['fidelity']}.")
+    L.append(f"- **Main runs** ({', '.join(g.title for g in res.groups)}): {m.get('main_note', '')}")
+    if res.baseline:
+        L.append(f"- **Classic NFQ baseline**: {m.get('baseline_note', '')}")
+    if res.ablations:
+        L.append(f"- **Ablations**: {m.get('ablation_note', '')}")
+    L.append(f"- **Dynamic (walking NAO) confirmation**: {m.get('dynamic_note', 'missing')}")
+    L.append("- Bands are the 2.5–97.5 percentiles over seeds (with 10 seeds, about the range); centres are medians. "
+             "'> N' means not reached within the run's N episodes (a censored value; the median is '> N' when more "
+             "than half of the seeds never reached it).\n")
+    L.append("## Headline numbers\n")
+    L.append("| what | " + " | ".join(g.title for g in res.groups) + " | thesis | target |")
+    L.append("|---|" + "---|" * (len(res.groups) + 2))
+    cs = [summ["configurations"][g.label] for g in res.groups]
+    caps = [g.cap for g in res.groups]
+    L.append("| episodes until every later evaluation succeeds (`episodes_to_all_success`) | "
+             + " | ".join(_med(c["episodes_to_all_success"], cap) for c, cap in zip(cs, caps)) + " | ≈ 6 | ≤ 4 |")
+    L.append("| first episode with 100 % test success | "
+             + " | ".join(_med(c["first_all_success"], cap) for c, cap in zip(cs, caps)) + " | — | — |")
+    L.append("| independent from episode (no operator decision or override, every test succeeds, to the end) | "
+             + " | ".join(_med(c["independent_from_episode"], cap) for c, cap in zip(cs, caps)) + " | 15 | ≤ 10 |")
+    L.append("| learned / optimal steps, mean over test spots, last evaluation | "
+             + " | ".join(f"{_f(c['steps_ratio_to_optimal']['median'], 2)} [{_f(c['steps_ratio_to_optimal']['band95'][0], 2)}, "
+                          f"{_f(c['steps_ratio_to_optimal']['band95'][1], 2)}]" for c in cs) + " | — | ≤ 1.1 |")
+    L.append("| transitions until the first 100 % test success | "
+             + " | ".join(_med(c["transitions_to_first_all_success"], None, 0) for c in cs) + " | — | ≤ ½ of NFQ's |")
+    L.append("| success rate of the last evaluation | "
+             + " | ".join(_med(c["final_success_rate"], None, 2) for c in cs) + " | — | 1 |")
+    L.append("")
+    rn = summ["transitions_ratio_vs_nfq"]
+    if res.baseline:
+        b = summ["nfq_baseline"]
+        L.append(f"**Against learning alone** (classic NFQ, capped at {res.baseline.cap} episodes): it reached 100 % "
+                 f"test success in {b['first_all_success']['reached']} of {b['first_all_success']['of']} seeds; median "
+                 f"episode {_med(b['first_all_success'], res.baseline.cap)}, median transitions "
+                 f"{_med(b['transitions_to_first_all_success'], None, 0)}. "
+                 + (f"With the operator ({res.groups[0].title}) the median transitions to the first 100 % test success are "
+                    f"**{_f(rn, 2)}×** those of NFQ alone (target ≤ 0.5)." if isinstance(rn, float) else
+                    "NFQ alone did not reach 100 % test success in most seeds within the cap, so the ratio is an upper "
+                    f"bound: {json.dumps(rn)} (operator transitions / transitions NFQ had used when capped)."))
+        L.append("")
+    L.append("### Steps per test spot after learning (last evaluation, median over seeds) vs the optimal planner\n")
+    spots = res.spots
+    L.append("| spot | start → ball | optimal | " + " | ".join(f"{g.title} steps | ratio" for g in res.groups) + " |")
+    L.append("|---|---|---|" + "---|---|" * len(res.groups))
+    for i, o in enumerate(res.optimal):
+        pose, ball = spots[i] if i < len(spots) else ((0, 0, 0), (0, 0))
+        d, a = relative(tuple(pose), tuple(ball))
+        row = f"| {i} | d {d:.1f} m, bearing {math.degrees(a):+.0f}° | {o} | "
+        row += " | ".join(f"{_f(c['steps_after_learning_median_per_spot'][i], 1, 'fail')} | "
+                          f"{_f(c['steps_ratio_to_optimal']['per_spot_median'][i], 2)}" for c in cs)
+        L.append(row + " |")
+    L.append("")
+    L.append("The thesis reports 13 steps from its figure's start (pose not given); the planner's optimum for the "
+             "test spots is in the table. A failed trial ('fail') counts as no ratio; a seed with a failed spot has no "
+             "mean ratio.\n")
+    L.append("## Figures\n")
+    for key, caption in [("fig6_2", "Fig. 6-2: average test cost per episode"),
+                         ("fig6_3", "Fig. 6-3: MTI and MTIA per episode"),
+                         ("fig6_4", "Fig. 6-4: state trajectory before learning"),
+                         ("fig6_5", "Fig. 6-5: state trajectory after learning"),
+                         ("paths", "Top-down paths from every test spot after learning"),
+                         ("ablations", "Ablations: test success per episode")]:
+        if key in figs:
+            L.append(f"![{caption}]({figs[key]})\n")
+            L.append(f"*{caption}.*\n")
+    if res.ablations:
+        L.append("## Ablations\n")
+        L.append(m.get("ablation_note", ""))
+        L.append("")
+        L.append("| setting | episodes to all success | first 100 % | independent from | last-10 mean success | "
+                 "ratio to optimal | transitions to first 100 % | largest target | largest weight |")
+        L.append("|---|---|---|---|---|---|---|---|---|")
+        for g in res.ablations:
+            a = summ["ablations"][g.label]
+            runs = ok_runs(g)
+            last10 = np.mean([np.mean([e["success_rate"] for e in r.evaluations][-10:]) for r in runs]) if runs else None
+            tmax = max((t.get("target_max", 0) for r in runs for t in r.train), default=None)
+            wmax = max((t.get("weight_max", 0) for r in runs for t in r.train), default=None)
+            L.append(f"| {g.title} | {_med(a['episodes_to_all_success'], g.cap)} | {_med(a['first_all_success'], g.cap)} | "
+                     f"{_med(a['independent_from_episode'], g.cap)} | {_f(last10, 2)} | "
+                     f"{_f(a['steps_ratio_to_optimal']['median'], 2)} | {_med(a['transitions_to_first_all_success'], None, 0)} | "
+                     f"{_f(tmax, 1)} | {_f(wmax, 0)} |")
+        L.append("")
+    if m.get("findings"):
+        L.append("## Findings\n")
+        for f in m["findings"]:
+            L.append(f"- {f}")
+        L.append("")
+    failed = [f for c in cs for f in c["failed_runs"]]
+    if failed:
+        L.append("## Failed runs\n")
+        for f in failed:
+            L.append(f"- {f}")
+        L.append("")
+    L.append("## Files\n")
+    L.append("- `summary.json`: the headline numbers and every configuration's statistics;")
+    L.append("- `config.json`: the exact configuration of every group and the command line;")
+    L.append("- `episodes.csv`, `evaluations.csv` (one row per test trial), `steps.csv` (every step of every "
+             "episode), `training.csv` (per NFQ cycle): the raw data;")
+    L.append("- `*.png`: the figures above.")
+    (out / "report.md").write_text("\n".join(L) + "\n")
+
+
+def build(res: Results, out: Path) -> dict:
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    summ = summarize(res)
+    (out / "summary.json").write_text(json.dumps(summ, indent=1, default=_json_default))
+    configs = {g.label: g.config for g in res.groups + ([res.baseline] if res.baseline else []) + res.ablations}
+    (out / "config.json").write_text(json.dumps({"command": res.meta.get("command"), "args": res.meta.get("args"),
+                                                 "configurations": configs}, indent=1, default=_json_default))
+    write_csv(res, out)
+    figs = {}
+    if res.groups:
+        fig_test_cost(res, out / "fig6-2_test_cost.png")
+        figs["fig6_2"] = "fig6-2_test_cost.png"
+        fig_mti(res, out / "fig6-3_mti_mtia.png")
+        figs["fig6_3"] = "fig6-3_mti_mtia.png"
+        spot = res.meta.get("figure_spot", len(res.optimal) - 1)
+        summ["meta"]["fig6_4"] = fig_state(res, out / "fig6-4_state_before.png", "before", spot)
+        figs["fig6_4"] = "fig6-4_state_before.png"
+        summ["meta"]["fig6_5"] = fig_state(res, out / "fig6-5_state_after.png", "after", spot)
+        figs["fig6_5"] = "fig6-5_state_after.png"
+        summ["meta"]["paths"] = fig_paths(res, out / "paths_after_learning.png")
+        figs["paths"] = "paths_after_learning.png"
+    if res.ablations:
+        fig_ablations(res, out / "ablations.png")
+        figs["ablations"] = "ablations.png"
+    (out / "summary.json").write_text(json.dumps(summ, indent=1, default=_json_default))
+    write_markdown(res, summ, out, figs)
+    return summ
+
+
+def _json_default(o):
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.floating,)):
+        return float(o)
+    if isinstance(o, tuple):
+        return list(o)
+    return str(o)

@@ -1,0 +1,170 @@
+"""One run of the experiment through the real services.
+
+Each run is its own stack, started by ``teleolearn.deploy.supervisor.Supervisor``
+exactly as ``make up`` starts it: a Zenoh router process, then sim
+(kinematic or dynamic, fast pace), learner, arbiter and gateway as
+processes, on a fresh loopback port, namespace and data folder. A scripted
+operator (``teleolearn.teleop.scripted``) drives through the gateway's HTTP
+API (``teleolearn.teleop.http_transport``: REST commands, WebSocket turns);
+the run is started with ``POST /api/episode/start`` and has a fixed length
+(``arbiter.episodes``), with ``arbiter.wait_for_evaluation=true`` so that every
+episode's evaluation is done before the next episode starts. The data are
+pulled from the arbiter's history queries (runs, episodes, steps,
+evaluations) at the end.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import shutil
+import threading
+import time
+import uuid
+from pathlib import Path
+from typing import Callable
+
+import httpx
+
+from teleolearn import config as config_mod
+from teleolearn import contract as c
+from teleolearn.bus import Bus, QueryFailed
+from teleolearn.deploy.supervisor import Supervisor, free_port
+from teleolearn.experiment.inproc import RunData
+from teleolearn.teleop.http_transport import HttpTransport, wait_for_gateway
+from teleolearn.teleop.scripted import PROFILES, OperatorProfile, ScriptedOperator, drive
+
+log = logging.getLogger("teleolearn.experiment")
+
+Progress = Callable[[dict], None]
+
+
+def stack_config(profile: str, sets: list[str], seed: int, episodes: int, fidelity: str,
+                 config_file: str | None = None) -> config_mod.Config:
+    port, gw_port = free_port(), free_port()
+    cfg = config_mod.load(profile, config_file, [
+        f"sim.fidelity={fidelity}", "sim.pace=fast", "sim.display_hz=0", "arbiter.wait_for_evaluation=true",
+        f"arbiter.episodes={episodes}", f"arbiter.seed={seed}", f"sim.seed={seed}", f"learner.seed={seed}",
+        *sets,
+    ])
+    cfg.bus.namespace = "x" + uuid.uuid4().hex[:10]
+    cfg.bus.connect = [f"tcp/127.0.0.1:{port}"]
+    cfg.gateway.host = "127.0.0.1"
+    cfg.gateway.port = gw_port
+    cfg.gateway.operator_token = "op-" + uuid.uuid4().hex[:12]
+    cfg.gateway.viewer_token = "view-" + uuid.uuid4().hex[:12]
+    return cfg
+
+
+def run_stack(profile: str, sets: list[str], seed: int, episodes: int, label: str, work_dir: Path,
+              operator: str = "expert", fidelity: str = "kinematic", config_file: str | None = None,
+              progress: Progress | None = None, timeout_s: float = 900.0, keep_data: bool = False) -> RunData:
+    cfg = stack_config(profile, sets, seed, episodes, fidelity, config_file)
+    data_dir = Path(work_dir) / f"{label}-seed{seed}"
+    if data_dir.exists():
+        shutil.rmtree(data_dir)
+    out = RunData(label, seed, "stack", fidelity)
+    t0 = time.monotonic()
+    sup = Supervisor(cfg, data_dir, start_router=True, quiet=True)
+    bus = transport = None
+    stop = threading.Event()
+    th = None
+    try:
+        if "gateway" not in sup.services:
+            raise RuntimeError("the gateway (teleolearn.gateway.service) is not installed")
+        sup.start(timeout=120)
+        base = f"http://127.0.0.1:{cfg.gateway.port}"
+        wait_for_gateway(base, 30)
+        bus = Bus(cfg.bus, "experiment")
+        transport = HttpTransport(base, cfg.gateway.operator_token, name=f"scripted-{operator}")
+        if not transport.wait_connected(15):
+            raise RuntimeError("the gateway's stream did not connect")
+        prof = PROFILES[operator]
+        op = ScriptedOperator(OperatorProfile(**{**prof.__dict__, "seed": seed}), len(cfg.task.actions))
+        th = threading.Thread(target=drive, args=(op, transport, stop, f"scripted-{operator}"), daemon=True)
+        th.start()
+        r = httpx.post(f"{base}/api/episode/start", headers={"Authorization": f"Bearer {cfg.gateway.operator_token}",
+                                                            "X-Client-Id": transport.client_id}, timeout=10)
+        if r.status_code != 200:
+            raise RuntimeError(f"POST /api/episode/start answered {r.status_code}: {r.text[:200]}")
+
+        def history(what: str, **kw) -> list[dict]:
+            rep = bus.query(bus.keys.arbiter_history, c.HistoryQuery(what=what, **kw), c.HistoryReply, timeout=10)
+            if not rep.ok:
+                raise QueryFailed(rep.error)
+            return rep.rows
+
+        end = time.monotonic() + timeout_s
+        seen_evals = 0
+        while True:
+            if time.monotonic() > end:
+                raise TimeoutError(f"{label} seed {seed}: not finished after {timeout_s:.0f} s")
+            try:
+                st = bus.query(bus.keys.arbiter_control, c.ControlRequest(op="status"), c.ControlReply, timeout=5).status
+                evs = history("evaluations") if st.get("run_id") else []
+            except QueryFailed:
+                time.sleep(1.0)
+                continue
+            if len(evs) != seen_evals and progress:
+                seen_evals = len(evs)
+                eps = history("episodes")
+                last_ep = eps[-1] if eps else {}
+                progress({"label": label, "seed": seed, "episode": len(evs), "episodes": episodes,
+                          "mti": last_ep.get("mti", 0.0), "test_cost": evs[-1]["avg_cost"],
+                          "success": evs[-1]["success_rate"], "elapsed": time.monotonic() - t0})
+            if st.get("finished") and len(evs) >= episodes:
+                break
+            time.sleep(0.5)
+        stop.set()
+        run_id = st["run_id"]
+        out.episodes = history("episodes", run_id=run_id)
+        out.evaluations = history("evaluations", run_id=run_id)
+        for ep in out.episodes:
+            for row in history("steps", episode_id=ep["episode_id"], limit=100000):
+                row = dict(row)
+                row["episode"] = ep["episode"]
+                row["ball"] = ep["ball"]
+                out.steps.append(row)
+        ckpt = data_dir / "learner.sqlite"
+        out.train = _train_stats(ckpt)
+    except Exception as e:  # a failed run is reported, not hidden
+        out.error = f"{type(e).__name__}: {e}"
+        log.error("%s seed %d failed: %s (logs in %s)", label, seed, out.error, data_dir)
+    finally:
+        stop.set()
+        if th is not None:
+            th.join(10)
+        if transport is not None:
+            transport.close()
+        if bus is not None:
+            bus.close()
+        sup.stop()
+        out.wall_s = time.monotonic() - t0
+    if not keep_data and not out.error:
+        shutil.rmtree(data_dir, ignore_errors=True)
+    return out
+
+
+def _train_stats(path: Path) -> list[dict]:
+    """The learner's per-cycle statistics from its checkpoints (patterns, mse, largest weight)."""
+    import sqlite3
+
+    if not path.exists():
+        return []
+    db = sqlite3.connect(path)
+    try:
+        cols = [r[1] for r in db.execute("PRAGMA table_info(checkpoints)")]
+        if "stats" not in cols:
+            return []
+        rows = db.execute("SELECT version, stats FROM checkpoints ORDER BY version").fetchall()
+    except sqlite3.Error:
+        return []
+    finally:
+        db.close()
+    out = []
+    for i, (version, stats) in enumerate(rows):
+        try:
+            out.append({"episode": i + 1, "version": version, **json.loads(stats)})
+        except (TypeError, ValueError):
+            pass
+    return out
