@@ -1,0 +1,479 @@
+"""Benchmark of libs/rprop_c (teleolearn.rprop) against the tools a user would otherwise pick.
+
+Three tables, every baseline measured in this same run:
+  1. Table 6-1 of the thesis (XOR, 1000 seeds) beside the thesis's numbers, and a
+     search for the variant / initialisation / restart rule that reaches the
+     thesis's 2-2-1 figure;
+  2. NFQ size (5-20-20-1 sigmoid, 1000 epochs full batch iRprop-, float32):
+     this library vs torch.optim.Rprop (1 and 2 threads) vs numpy, GFLOP/s against
+     this machine's single-core float32 matmul peak (numpy/OpenBLAS and torch);
+  3. batched Q evaluation, 3 actions x 10 000 states, per call.
+Writes bench/results/rprop.json. torch is optional (benchmark only): without it
+the torch rows are skipped, and the output says so.
+
+    python bench/bench_rprop.py            # the full run (a few minutes on 2 busy cores)
+    python bench/bench_rprop.py --quick    # smaller, to check the script
+"""
+
+from __future__ import annotations
+
+import os
+
+# Baselines run on one BLAS thread unless said otherwise; must precede numpy's import.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("MKL_NUM_THREADS", "1")
+
+import argparse
+import json
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from teleolearn.rprop import MLP, build_info
+
+try:
+    import torch
+
+    torch.set_num_threads(1)
+except Exception as e:  # noqa: BLE001 - any import failure means: no torch rows
+    torch = None
+    TORCH_MISSING = f"{type(e).__name__}: {e}"
+else:
+    TORCH_MISSING = ""
+
+HERE = Path(__file__).resolve().parent
+RESULTS = HERE / "results" / "rprop.json"
+
+XOR_X = np.array([[0, 0], [0, 1], [1, 0], [1, 1]], float)
+XOR_Y = np.array([[0], [1], [1], [0]], float)
+SUCCESS_MSE = 0.01  # EXPERIMENT.md: all four outputs on the right side of 0.5 and MSE <= 0.01
+NFQ_LAYERS = [5, 20, 20, 1]
+NFQ_WEIGHTS = 561
+THESIS = {  # Table 6-1
+    ("2-2-1", "backprop"): dict(epochs="10^6", time="avg 0.5 s", success="> 95 %"),
+    ("2-2-1", "rprop"): dict(epochs="150", time="< 1 ms", success="about 85 %"),
+    ("2-5-1", "backprop"): dict(epochs="10^5", time="avg 0.1 s", success="100 %"),
+    ("2-5-1", "rprop"): dict(epochs="85", time="< 1 ms", success="> 95 %"),
+}
+ISSUE_MEASURED = {  # the issue's single-thread figures on this machine (seconds), for reference
+    ("torch", 1000): 0.84, ("torch", 10000): 2.63, ("torch", 50000): 12.8,
+    ("numpy", 1000): 0.45, ("numpy", 10000): 2.71, ("numpy", 50000): 14.2,
+}
+
+
+def flops_per_epoch(n: int) -> float:
+    return 6.0 * NFQ_WEIGHTS * n
+
+
+def best_time(fn, repeats: int) -> tuple[float, float]:
+    """(best wall seconds, process CPU seconds of that run) over repeats."""
+    best, cpu = float("inf"), 0.0
+    for _ in range(repeats):
+        c0, t0 = time.process_time(), time.perf_counter()
+        fn()
+        t, c = time.perf_counter() - t0, time.process_time() - c0
+        if t < best:
+            best, cpu = t, c
+    return best, cpu
+
+
+# ---- machine peak ------------------------------------------------------------------
+
+def measure_peak(quick: bool) -> dict:
+    size, reps = (512, 3) if quick else (1024, 7)
+    a = np.random.default_rng(0).standard_normal((size, size)).astype(np.float32)
+    b = np.random.default_rng(1).standard_normal((size, size)).astype(np.float32)
+    a @ b
+    t, _ = best_time(lambda: a @ b, reps)
+    out = {"numpy": 2 * size**3 / t / 1e9}
+    if torch is not None:
+        ta, tb = torch.from_numpy(a), torch.from_numpy(b)
+        torch.mm(ta, tb)
+        t, _ = best_time(lambda: torch.mm(ta, tb), reps)
+        out["torch"] = 2 * size**3 / t / 1e9
+    out["peak"] = max(out.values())
+    return out
+
+
+# ---- table 1: XOR ---------------------------------------------------------------------
+
+def xor_trial(arch, algorithm, seed, budget, init="uniform", init_range=0.5, restart=0, **kw):
+    """One XOR run; restart > 0 re-initialises (next seed) every `restart` epochs while unsolved.
+    Returns (solved, epochs used, seconds)."""
+    used, attempt = 0, 0
+    t0 = time.perf_counter()
+    while used < budget:
+        s = seed if attempt == 0 else seed + 1_000_003 * attempt
+        net = MLP(arch, ["sigmoid"] * (len(arch) - 1), seed=s, init=init, init_range=init_range)
+        chunk = budget - used if restart <= 0 else min(restart, budget - used)
+        res = net.train(XOR_X, XOR_Y, epochs=chunk, algorithm=algorithm, target_mse=SUCCESS_MSE, **kw)
+        used += res.epochs
+        if res.mse <= SUCCESS_MSE:
+            right = bool(((net.forward(XOR_X) > 0.5) == (XOR_Y > 0.5)).all())
+            return right, used, time.perf_counter() - t0
+        attempt += 1
+    return False, used, time.perf_counter() - t0
+
+
+def xor_stats(arch, algorithm, seeds, budget, **kw) -> dict:
+    ok_epochs, times = [], []
+    for s in range(seeds):
+        ok, ep, dt = xor_trial(arch, algorithm, s, budget, **kw)
+        times.append(dt)
+        if ok:
+            ok_epochs.append(ep)
+    return dict(
+        runs=seeds, budget=budget, success_rate=len(ok_epochs) / seeds,
+        mean_epochs=float(np.mean(ok_epochs)) if ok_epochs else None,
+        median_epochs=float(np.median(ok_epochs)) if ok_epochs else None,
+        mean_seconds=float(np.mean(times)),
+    )
+
+
+def fmt_pct(x):
+    return f"{100 * x:5.1f} %"
+
+
+def fmt_ep(x):
+    return "-" if x is None else f"{x:7.0f}"
+
+
+def fmt_time(s):
+    return f"{s * 1e3:7.2f} ms" if s < 1 else f"{s:7.2f} s "
+
+
+def table_xor(seeds: int, bp_budget_221: int, bp_budget_251: int) -> list[dict]:
+    rows = []
+    print(f"\nTable 6-1 (XOR), {seeds} seeds each, sigmoid nets, float64, init U(+-0.5), "
+          f"success = MSE <= {SUCCESS_MSE} and all outputs on the right side of 0.5")
+    print(f"{'net':6} {'algorithm':10} {'budget':>8} {'success':>8} {'mean ep':>8} {'median':>8} "
+          f"{'mean time':>11}   | thesis: epochs, time, success")
+    for arch_name, arch in (("2-2-1", [2, 2, 1]), ("2-5-1", [2, 5, 1])):
+        bp_budget = bp_budget_221 if arch_name == "2-2-1" else bp_budget_251
+        configs = [("backprop", bp_budget, dict(lr=1.0))] + [
+            (a, 1000, {}) for a in ("rprop+", "rprop-", "irprop+", "irprop-")]
+        for alg, budget, kw in configs:
+            st = xor_stats(arch, alg, seeds, budget, **kw)
+            th = THESIS[(arch_name, "backprop" if alg == "backprop" else "rprop")]
+            row = dict(net=arch_name, algorithm=alg, init="uniform", init_range=0.5, restart=0, **st,
+                       params=kw, thesis=th)
+            rows.append(row)
+            print(f"{arch_name:6} {alg:10} {budget:8d} {fmt_pct(st['success_rate']):>8} "
+                  f"{fmt_ep(st['mean_epochs']):>8} {fmt_ep(st['median_epochs']):>8} "
+                  f"{fmt_time(st['mean_seconds']):>11}   | {th['epochs']}, {th['time']}, {th['success']}",
+                  flush=True)
+    print("backprop: full-batch gradient descent, lr 1.0 on the MSE (= lr 0.5 on the textbook 1/2 SSE), "
+          "no momentum;\n  RPROP: eta+ 1.2, eta- 0.5, delta0 0.1, delta in [1e-6, 50]. "
+          "Mean time is wall time per run, Python call included.")
+    return rows
+
+
+def search_xor(seeds: int) -> tuple[list[dict], dict]:
+    """Which variant, initialisation or restart rule reaches the thesis's 2-2-1 figure
+    (about 85 % within 1000 epochs, 150 epochs)?"""
+    print(f"\nWhat reaches the thesis's 2-2-1 RPROP figure (about 85 % success within 1000 epochs, 150 epochs)? "
+          f"{seeds} seeds each")
+    print(f"{'algorithm':10} {'init':12} {'restart':>8} {'success':>8} {'mean ep':>8} {'median':>8}")
+    rows = []
+    inits = [("uniform", 0.5), ("uniform", 1.0), ("uniform", 2.0), ("uniform", 3.0), ("fan_in", 0.0)]
+    for alg in ("rprop+", "rprop-", "irprop+", "irprop-"):
+        for init, rng in inits:
+            for restart in (0, 100, 200):
+                if restart and not (init == "uniform" and rng in (0.5, 1.0)):
+                    continue
+                st = xor_stats([2, 2, 1], alg, seeds, 1000, init=init, init_range=rng, restart=restart)
+                name = f"U(+-{rng:g})" if init == "uniform" else "fan-in"
+                row = dict(net="2-2-1", algorithm=alg, init=init, init_range=rng, restart=restart, **st)
+                rows.append(row)
+                print(f"{alg:10} {name:12} {restart or '-':>8} {fmt_pct(st['success_rate']):>8} "
+                      f"{fmt_ep(st['mean_epochs']):>8} {fmt_ep(st['median_epochs']):>8}", flush=True)
+
+    def distance(r):  # closeness to (85 %, 150 epochs), success rate first
+        return abs(r["success_rate"] - 0.85) * 10 + abs((r["mean_epochs"] or 1e4) - 150) / 150
+
+    plain = [r for r in rows if r["restart"] == 0]
+    best_plain = min(plain, key=distance)
+    best_any = min(rows, key=distance)
+    return rows, dict(closest_without_restart=best_plain, closest=best_any)
+
+
+def describe(r):
+    init = f"U(+-{r['init_range']:g})" if r["init"] == "uniform" else "fan-in"
+    rs = f", restart every {r['restart']} epochs" if r["restart"] else ", no restart"
+    return (f"{r['algorithm']}, init {init}{rs}: {100 * r['success_rate']:.1f} % success, "
+            f"mean {r['mean_epochs']:.0f} / median {r['median_epochs']:.0f} epochs")
+
+
+# ---- table 2: NFQ size --------------------------------------------------------------------
+
+def nfq_data(n: int, dtype):
+    rng = np.random.default_rng(n)
+    X = rng.uniform(0, 1, (n, 5)).astype(dtype)
+    Y = rng.uniform(0, 1.0, (n, 1)).astype(dtype) * 0.8 + 0.1
+    return X, Y
+
+
+def split(w, layers=NFQ_LAYERS):
+    out, off = [], 0
+    for ni, no in zip(layers[:-1], layers[1:]):
+        W = w[off:off + no * ni].reshape(no, ni)
+        off += no * ni
+        out.append((W, w[off:off + no]))
+        off += no
+    return out
+
+
+def numpy_irprop(X, Y, w0, epochs, delta0=0.1):
+    """iRprop- for a 5-20-20-1 sigmoid MLP in plain numpy (one BLAS thread)."""
+    dt = X.dtype
+    w = w0.astype(dt).copy()
+    (W1, b1), (W2, b2), (W3, b3) = split(w)  # views into w
+    g = np.zeros_like(w)
+    (gW1, gb1), (gW2, gb2), (gW3, gb3) = split(g)
+    gprev = np.zeros_like(w)
+    step = np.full_like(w, delta0)
+    n = X.shape[0]
+    scale = dt.type(2.0 / n)
+    with np.errstate(over="ignore"):
+        for _ in range(epochs):
+            h1 = 1 / (1 + np.exp(-(X @ W1.T + b1)))
+            h2 = 1 / (1 + np.exp(-(h1 @ W2.T + b2)))
+            y = 1 / (1 + np.exp(-(h2 @ W3.T + b3)))
+            d3 = (y - Y) * y * (1 - y) * scale
+            gW3[...] = d3.T @ h2
+            gb3[...] = d3.sum(0)
+            d2 = (d3 @ W3) * h2 * (1 - h2)
+            gW2[...] = d2.T @ h1
+            gb2[...] = d2.sum(0)
+            d1 = (d2 @ W2) * h1 * (1 - h1)
+            gW1[...] = d1.T @ X
+            gb1[...] = d1.sum(0)
+            prod = g * gprev
+            step[prod > 0] *= 1.2
+            step[prod < 0] *= 0.5
+            np.clip(step, 1e-6, 50, out=step)
+            g[prod < 0] = 0
+            w -= np.sign(g) * step
+            gprev[...] = g
+    y = 1 / (1 + np.exp(-(1 / (1 + np.exp(-(1 / (1 + np.exp(-(X @ W1.T + b1))) @ W2.T + b2))) @ W3.T + b3)))
+    return float(np.mean((y - Y) ** 2))
+
+
+def torch_irprop(X, Y, w0, epochs, threads):
+    torch.set_num_threads(threads)
+    dt = torch.float32 if X.dtype == np.float32 else torch.float64
+    model = torch.nn.Sequential(torch.nn.Linear(5, 20), torch.nn.Sigmoid(), torch.nn.Linear(20, 20),
+                                torch.nn.Sigmoid(), torch.nn.Linear(20, 1), torch.nn.Sigmoid()).to(dt)
+    with torch.no_grad():
+        for (W, b), lin in zip(split(w0), [model[0], model[2], model[4]]):
+            lin.weight.copy_(torch.from_numpy(W.astype(X.dtype)))
+            lin.bias.copy_(torch.from_numpy(b.astype(X.dtype)))
+    opt = torch.optim.Rprop(model.parameters(), lr=0.1, etas=(0.5, 1.2), step_sizes=(1e-6, 50))
+    Xt, Yt = torch.from_numpy(X), torch.from_numpy(Y)
+    for _ in range(epochs):
+        opt.zero_grad()
+        loss = ((model(Xt) - Yt) ** 2).mean()
+        loss.backward()
+        opt.step()
+    with torch.no_grad():
+        mse = float(((model(Xt) - Yt) ** 2).mean())
+    torch.set_num_threads(1)
+    return mse
+
+
+def table_nfq(sizes, epochs: int, peak: float) -> list[dict]:
+    rows = []
+    print(f"\nNFQ size: 5-20-20-1 sigmoid, {epochs} epochs full batch iRprop- (delta0 0.1), float32, "
+          f"same initial weights for every tool; wall seconds (GFLOP/s = 6 x 561 x N per epoch)")
+    if torch is None:
+        print(f"  torch rows skipped: torch is not installed ({TORCH_MISSING}); "
+              "`pip install torch` into the venv to measure them")
+    for n in sizes:
+        X, Y = nfq_data(n, np.float32)
+        net0 = MLP(NFQ_LAYERS, ["sigmoid"] * 3, seed=0, dtype=np.float32)
+        w0 = net0.weights
+        reps = 3 if n <= 1000 else (2 if n <= 10000 else 1)
+        flop = flops_per_epoch(n) * epochs
+        results = {}
+
+        def ours(th):
+            net = MLP(NFQ_LAYERS, ["sigmoid"] * 3, seed=0, dtype=np.float32)
+            r = net.train(X, Y, epochs=epochs, algorithm="irprop-", threads=th)
+            results[("rprop_c", th)] = r.mse
+
+        runs = [("rprop_c", 1, lambda: ours(1)), ("rprop_c", 2, lambda: ours(2))]
+        if torch is not None:
+            for th in (1, 2):
+                runs.append(("torch", th, lambda th=th: results.__setitem__(("torch", th),
+                                                                             torch_irprop(X, Y, w0, epochs, th))))
+        runs.append(("numpy", 1, lambda: results.__setitem__(("numpy", 1), numpy_irprop(X, Y, w0, epochs))))
+        for tool, th, fn in runs:
+            t, cpu = best_time(fn, reps)
+            rows.append(dict(n=n, tool=tool, threads=th, precision="float32", epochs=epochs, seconds=t,
+                             cpu_seconds=cpu, gflops=flop / t / 1e9, final_mse=results[(tool, th)],
+                             repeats=reps))
+        # float64 for reference (one thread)
+        X64, Y64 = X.astype(np.float64), Y.astype(np.float64)
+
+        def ours64():
+            net = MLP(NFQ_LAYERS, ["sigmoid"] * 3, seed=0, dtype=np.float64)
+            results[("rprop_c64", 1)] = net.train(X64, Y64, epochs=epochs, threads=1).mse
+
+        t, cpu = best_time(ours64, 1)
+        rows.append(dict(n=n, tool="rprop_c", threads=1, precision="float64", epochs=epochs, seconds=t,
+                         cpu_seconds=cpu, gflops=flop / t / 1e9, final_mse=results[("rprop_c64", 1)], repeats=1))
+    # print
+    print(f"{'N':>7} {'tool':8} {'thr':>3} {'prec':8} {'seconds':>8} {'GFLOP/s':>8} {'% peak':>7} "
+          f"{'final MSE':>10} {'vs torch 1t':>11} {'vs numpy':>9}")
+    for r in rows:
+        same = {(q["tool"], q["threads"]): q for q in rows if q["n"] == r["n"] and q["precision"] == "float32"}
+        tt = same.get(("torch", 1))
+        npy = same.get(("numpy", 1))
+        vs_t = f"{tt['seconds'] / r['seconds']:10.1f}x" if tt and r["tool"] == "rprop_c" else ""
+        vs_n = f"{npy['seconds'] / r['seconds']:8.1f}x" if npy and r["tool"] == "rprop_c" else ""
+        print(f"{r['n']:7d} {r['tool']:8} {r['threads']:3d} {r['precision']:8} {r['seconds']:8.3f} "
+              f"{r['gflops']:8.1f} {100 * r['gflops'] / peak:6.1f}% {r['final_mse']:10.5f} {vs_t:>11} {vs_n:>9}")
+    for n in sizes:
+        same = {(q["tool"], q["threads"]): q for q in rows if q["n"] == n and q["precision"] == "float32"}
+        c1, c2 = same[("rprop_c", 1)], same[("rprop_c", 2)]
+        msg = f"  N={n}: rprop_c 2 threads / 1 thread speed-up {c1['seconds'] / c2['seconds']:.2f}x"
+        if ("torch", 2) in same:
+            msg += (f"; vs torch 2 threads {same[('torch', 2)]['seconds'] / c2['seconds']:.1f}x"
+                    f"; torch's own 2-thread speed-up {same[('torch', 1)]['seconds'] / same[('torch', 2)]['seconds']:.2f}x")
+        print(msg)
+    print("  Issue's single-thread figures on this machine, for comparison: "
+          + ", ".join(f"{t} N={n}: {s} s" for (t, n), s in ISSUE_MEASURED.items() if n in sizes))
+    return rows
+
+
+# ---- table 3: batched Q evaluation ---------------------------------------------------------------
+
+def table_q(states: int, peak: float) -> list[dict]:
+    n_actions = 3
+    net = MLP(NFQ_LAYERS, ["sigmoid", "sigmoid", "linear"], seed=0, dtype=np.float32)
+    S = np.random.default_rng(0).uniform(0, 1, (states, 2)).astype(np.float32)
+    X = np.zeros((states, n_actions, 5), np.float32)
+    X[:, :, :2] = S[:, None, :]
+    X[:, np.arange(3), 2 + np.arange(3)] = 1
+    X = X.reshape(-1, 5)
+    reps = 30
+    rows = []
+
+    def add(tool, fn, threads=1, reps=reps, note=""):
+        fn()
+        t, _ = best_time(fn, reps)
+        rows.append(dict(tool=tool, threads=threads, seconds=t, calls_per_second=1 / t, note=note,
+                         evaluations=states * n_actions))
+
+    add("rprop_c", lambda: net.q_values(S, 3, threads=1), note="q_values(): builds the inputs + one forward call")
+    add("rprop_c_forward", lambda: net.forward(X, threads=1), note="forward() on prebuilt inputs")
+    add("rprop_c", lambda: net.forward(X, threads=2), threads=2, note="forward() on prebuilt inputs, 2 threads")
+    (W1, b1), (W2, b2), (W3, b3) = split(net.weights)
+
+    def npy():
+        with np.errstate(over="ignore"):
+            h = 1 / (1 + np.exp(-(X @ W1.T + b1)))
+            h = 1 / (1 + np.exp(-(h @ W2.T + b2)))
+            return h @ W3.T + b3
+
+    add("numpy", npy, note="prebuilt inputs, one BLAS thread")
+    ref = net.forward(X)
+    assert np.allclose(npy(), ref, rtol=1e-4, atol=1e-5)
+    if torch is not None:
+        torch.set_num_threads(1)
+        model = torch.nn.Sequential(torch.nn.Linear(5, 20), torch.nn.Sigmoid(), torch.nn.Linear(20, 20),
+                                    torch.nn.Sigmoid(), torch.nn.Linear(20, 1))
+        with torch.no_grad():
+            for (W, b), lin in zip(split(net.weights), [model[0], model[2], model[4]]):
+                lin.weight.copy_(torch.from_numpy(W))
+                lin.bias.copy_(torch.from_numpy(b))
+        Xt = torch.from_numpy(X)
+
+        def tq():
+            with torch.no_grad():
+                return model(Xt)
+
+        add("torch", tq, note="prebuilt tensor, no_grad, 1 thread")
+        assert np.allclose(tq().numpy(), ref, rtol=1e-4, atol=1e-5)
+        Xs = [torch.from_numpy(X[3 * i:3 * i + 3]) for i in range(states)]
+
+        def per_state():
+            with torch.no_grad():
+                for x in Xs:
+                    model(x)
+
+        add("torch_per_state", per_state, reps=2, note="one call per state (3 actions each)")
+    else:
+        print(f"  torch rows skipped: torch is not installed ({TORCH_MISSING})")
+    print(f"\nBatched Q evaluation: {n_actions} actions x {states} states = {states * n_actions} forward passes "
+          "of 5-20-20-1, float32, per call (best of repeats)")
+    torch_t = next((r["seconds"] for r in rows if r["tool"] == "torch"), None)
+    print(f"{'tool':16} {'thr':>3} {'ms/call':>9} {'vs torch':>9}  note")
+    for r in rows:
+        vs = f"{torch_t / r['seconds']:8.1f}x" if torch_t else ""
+        print(f"{r['tool']:16} {r['threads']:3d} {r['seconds'] * 1e3:9.3f} {vs:>9}  {r['note']}")
+    return rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true", help="small sizes, to check the script")
+    ap.add_argument("--skip-xor", action="store_true")
+    args = ap.parse_args()
+    quick = args.quick
+    load = os.getloadavg()
+    print(f"rprop benchmark; {build_info()}")
+    print(f"python {platform.python_version()}, numpy {np.__version__}, "
+          f"torch {torch.__version__ if torch is not None else 'not installed'}, "
+          f"{os.cpu_count()} CPUs, load average {load[0]:.2f} (other work on the machine slows every tool)")
+    peak = measure_peak(quick)
+    print(f"single-core float32 matmul peak measured now: numpy/OpenBLAS {peak['numpy']:.0f} GFLOP/s"
+          + (f", torch {peak['torch']:.0f} GFLOP/s" if "torch" in peak else "")
+          + f" -> peak {peak['peak']:.0f} GFLOP/s (the issue measured 145-150 here)")
+    out = dict(peak_gflops=peak["peak"], peak=peak, build=build_info(), load_average=load[0],
+               torch=torch.__version__ if torch is not None else None, quick=quick,
+               timestamp=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
+
+    if not args.skip_xor:
+        seeds = 100 if quick else 1000
+        out["xor"] = table_xor(seeds, 10_000 if quick else 100_000, 10_000 if quick else 100_000)
+        rows, best = search_xor(50 if quick else 1000)
+        out["xor_search"] = rows
+        out["xor_thesis_match"] = best
+        print("closest to the thesis's 2-2-1 figure without restarts: " + describe(best["closest_without_restart"]))
+        print("closest overall: " + describe(best["closest"]))
+
+    sizes = [1000, 10000] if quick else [1000, 10000, 50000]
+    out["nfq"] = table_nfq(sizes, 100 if quick else 1000, peak["peak"])
+    out["q_eval"] = table_q(10000, peak["peak"])
+
+    # targets of the issue
+    by = {(r["n"], r["tool"], r["threads"]): r for r in out["nfq"] if r["precision"] == "float32"}
+    nmax = sizes[-1]
+    tg = {}
+    if ("torch" in peak):
+        tg["vs_torch_1t_at_max_n"] = by[(nmax, "torch", 1)]["seconds"] / by[(nmax, "rprop_c", 1)]["seconds"]
+        tg["vs_torch_1t_at_1000"] = by[(1000, "torch", 1)]["seconds"] / by[(1000, "rprop_c", 1)]["seconds"]
+        qt = {r["tool"]: r["seconds"] for r in out["q_eval"] if r["threads"] == 1}
+        tg["q_eval_vs_torch"] = qt["torch"] / qt["rprop_c"]
+    tg["fraction_of_peak_at_max_n"] = by[(nmax, "rprop_c", 1)]["gflops"] / peak["peak"]
+    tg["two_thread_speedup_at_max_n"] = by[(nmax, "rprop_c", 1)]["seconds"] / by[(nmax, "rprop_c", 2)]["seconds"]
+    out["targets"] = tg
+    print(f"\nTargets (N={nmax}): " + ", ".join(f"{k} {v:.2f}" for k, v in tg.items())
+          + "   (issue: >= 6x torch at 50 000, >= 15x at 1 000, >= 0.5 of peak, >= 1.7x with 2 threads, "
+          "Q eval >= 4x torch)")
+
+    RESULTS.parent.mkdir(parents=True, exist_ok=True)
+    tmp = RESULTS.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(out, indent=1))
+    tmp.replace(RESULTS)
+    print(f"wrote {RESULTS.relative_to(HERE.parent)}")
+
+
+if __name__ == "__main__":
+    main()
