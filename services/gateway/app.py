@@ -10,12 +10,14 @@ from pathlib import Path
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
+from fastapi.openapi.utils import get_openapi
 from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 
 from teleolearn.bus import Bus
 from teleolearn.config import Config
 
+from .auth import SECURITY_SCHEMES
 from .backend import Backend
 from .errors import ApiError
 from .hub import Hub
@@ -107,6 +109,16 @@ def create_app(cfg: Config, bus: Bus | None = None, *, announce: bool = True, qu
 
     for r in (state, commands, episodes, schedule, history, seat, stream):
         app.include_router(r.router)
+
+    def openapi():
+        if app.openapi_schema is None:
+            schema = get_openapi(title=app.title, version=app.version, description=app.description, routes=app.routes)
+            schema.setdefault("components", {})["securitySchemes"] = SECURITY_SCHEMES
+            schema["security"] = [{name: []} for name in SECURITY_SCHEMES]
+            app.openapi_schema = schema
+        return app.openapi_schema
+
+    app.openapi = openapi
 
     @app.get("/", include_in_schema=False)
     async def page():

@@ -13,15 +13,16 @@ import hmac
 from dataclasses import dataclass
 from typing import Literal
 
-from fastapi import Depends, HTTPException, Request, status
-from fastapi.security import APIKeyHeader, APIKeyQuery, HTTPAuthorizationCredentials, HTTPBearer
+from fastapi import HTTPException, Request, status
 
 from .errors import ApiError
 from .seat import SeatTaken
 
-bearer = HTTPBearer(auto_error=False, description="operator or viewer token")
-header_token = APIKeyHeader(name="X-Token", auto_error=False, description="operator or viewer token")
-query_token = APIKeyQuery(name="token", auto_error=False, description="operator or viewer token")
+SECURITY_SCHEMES = {
+    "bearer": {"type": "http", "scheme": "bearer", "description": "operator or viewer token"},
+    "header": {"type": "apiKey", "in": "header", "name": "X-Token", "description": "operator or viewer token"},
+    "query": {"type": "apiKey", "in": "query", "name": "token", "description": "operator or viewer token"},
+}
 
 Role = Literal["operator", "viewer"]
 
@@ -50,14 +51,16 @@ def _client(request: Request, role: Role) -> Identity:
     return Identity(role, cid, name)
 
 
-def require_viewer(
-    request: Request,
-    cred: HTTPAuthorizationCredentials | None = Depends(bearer),
-    xtoken: str | None = Depends(header_token),
-    qtoken: str | None = Depends(query_token),
-) -> Identity:
+def token_of(request: Request) -> str | None:
+    auth = request.headers.get("authorization")
+    if auth and auth[:7].lower() == "bearer ":
+        return auth[7:].strip()
+    return request.headers.get("x-token") or request.query_params.get("token")
+
+
+def viewer_of(request: Request) -> Identity:
     gw = request.app.state.gw
-    token = (cred.credentials if cred else None) or xtoken or qtoken
+    token = token_of(request)
     role = role_of(token, gw.operator_token, gw.viewer_token)
     if role is None:
         raise HTTPException(
@@ -69,14 +72,29 @@ def require_viewer(
     return _client(request, role)
 
 
-def require_operator(ident: Identity = Depends(require_viewer)) -> Identity:
+# The dependencies are ``async def``: FastAPI runs plain ``def`` dependencies in a worker thread.
+async def require_viewer(request: Request) -> Identity:
+    """Any valid token (one plain dependency: the security schemes are declared in the OpenAPI only)."""
+    return viewer_of(request)
+
+
+def _operator(ident: Identity) -> Identity:
     if ident.role != "operator":
         raise HTTPException(status.HTTP_403_FORBIDDEN, "the viewer token can only watch; this needs the operator token")
     return ident
 
 
-def require_seat(request: Request, ident: Identity = Depends(require_operator)) -> Identity:
-    """Take (or renew) the control seat for this client, or 423 with who holds it."""
+async def require_operator(request: Request) -> Identity:
+    return _operator(viewer_of(request))
+
+
+async def require_seat(request: Request) -> Identity:
+    """The operator token, and take (or renew) the control seat for this client, or 423 with who holds it."""
+    ident = _operator(viewer_of(request))
+    return take_seat(request, ident)
+
+
+def take_seat(request: Request, ident: Identity) -> Identity:
     try:
         request.app.state.gw.seat.acquire(ident.client_id, ident.name)
     except SeatTaken as e:

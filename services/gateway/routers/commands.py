@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from fastapi import APIRouter, Depends, Request
+from fastapi.responses import JSONResponse
 
 from teleolearn import contract as c
 
@@ -48,7 +49,7 @@ async def command(body: CommandIn, request: Request, ident: Identity = Depends(r
     cmd = c.OperatorCommand(episode_id=episode_id, step=body.step, action=a, operator=body.operator or ident.name)
     reply = await ask(g.backend.command, cmd)
     if not reply.accepted:
-        raise ApiError(409, reply.reason or "refused", accepted=False,
-                       episode_id=reply.episode_id or episode_id, step=reply.step)
+        return JSONResponse({"detail": reply.reason or "refused", "accepted": False,
+                             "episode_id": reply.episode_id or episode_id, "step": reply.step}, status_code=409)
     return CommandOut(episode_id=reply.episode_id or episode_id, step=reply.step if reply.step >= 0 else body.step,
                       action=a, action_name=names[a], decided_by=reply.decided_by or "operator")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Depends, Request
 
-from ..auth import Identity, require_operator, require_seat, require_viewer
+from ..auth import Identity, require_operator, require_viewer, take_seat
 from ..models import Problem, SeatIn, SeatOut, SeatTakenProblem
 from . import gw
 
@@ -18,11 +18,11 @@ async def get_seat(request: Request, ident: Identity = Depends(require_viewer)) 
 
 @router.post("", response_model=SeatOut, summary="Take control (free seat) or renew it",
              responses={423: {"model": SeatTakenProblem}, 403: {"model": Problem}})
-async def take_seat(request: Request, body: SeatIn | None = None,
-                    ident: Identity = Depends(require_operator)) -> SeatOut:
+async def claim_seat(request: Request, body: SeatIn | None = None,
+                     ident: Identity = Depends(require_operator)) -> SeatOut:
     if body and body.name:
         ident.name = body.name
-    require_seat(request, ident)
+    take_seat(request, ident)
     return SeatOut(**gw(request).seat.describe(ident.client_id))
 
 

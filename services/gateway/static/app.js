@@ -262,7 +262,8 @@ function renderStats() {
   const walking = tl.state && tl.state.walking;
   $("s-turn").textContent = walking ? "walking…" : (st.paused ? "paused" : (cur.who || (cur.episode_id ? "…" : "no episode")));
   const ls = tl.lastStep;
-  $("s-decided").textContent = ls ? `${ls.decided_by} (${actName(ls.action)})` : (st.last_decided_by || "—");
+  $("s-decided").textContent = ls ? ls.decided_by : (st.last_decided_by || "—");
+  $("s-decided").title = ls ? `${ls.decided_by}: ${actName(ls.action)}` : "";
   $("s-mti").textContent = ls ? pct(ls.mti) : (st.mti != null ? pct(st.mti) : "—");
   const share = tl.episode ? tl.episode.agent_share : st.agent_share;
   $("s-share").textContent = pct(share);

@@ -1,0 +1,377 @@
+"""The operator's chain, and WebSocket fan-out, through the real gateway.
+
+1. Baseline: a bare Zenoh query/reply round trip between two processes
+   (this one and an echo process) through the same kind of router.
+2. Operator step: the operator's HTTP command at the gateway, through the
+   arbiter and the sim (kinematic, fast pace), to the resulting state on
+   the gateway's WebSocket; median and p99 over >= 1000 steps. Every
+   service is its own process, as in `make up`.
+3. Fan-out: a gateway process streams sim states published at 30 Hz to N
+   viewers (in another process); per N, delivery latency p50/p99 (publish to
+   receipt) and the share of frames delivered. ``viewers_at_30hz`` is the
+   largest N with p99 < 50 ms and >= 99 % of frames delivered to every viewer.
+
+Writes bench/results/chain.json. `python bench/bench_chain.py --quick` for a short run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import http.client
+import json
+import os
+import platform
+import queue
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import uuid
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+RESULTS = HERE / "results"
+OP_TOKEN, VIEW_TOKEN = "bench-operator", "bench-viewer"
+
+
+def pct(xs, q):
+    xs = sorted(xs)
+    if not xs:
+        return float("nan")
+    k = (len(xs) - 1) * q
+    lo, hi = int(k), min(int(k) + 1, len(xs) - 1)
+    return xs[lo] + (xs[hi] - xs[lo]) * (k - lo)
+
+
+def free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+# ---- child modes --------------------------------------------------------------
+
+def echo_main(endpoint: str, namespace: str) -> None:
+    """A bare Zenoh queryable that answers every query with its payload."""
+    import zenoh
+
+    from teleolearn.bus import zenoh_config
+    from teleolearn.config import BusConfig
+
+    session = zenoh.open(zenoh_config(BusConfig(namespace=namespace, connect=[endpoint])))
+    key = f"tl/{namespace}/bench/echo"
+    q = session.declare_queryable(key, lambda query: query.reply(query.key_expr, query.payload.to_bytes()))
+    token = session.liveliness().declare_token(f"tl/{namespace}/alive/echo/bench")
+    print("ready", flush=True)
+    sys.stdin.readline()
+    token.undeclare()
+    q.undeclare()
+    session.close()
+
+
+def viewers_main(url: str, n: int) -> None:
+    """N viewers on one event loop; on 'go S0 S1' (stdin) report what each got of seq S0..S1."""
+    from websockets.asyncio.client import connect
+
+    lat: list[list[float]] = [[] for _ in range(n)]
+    seen: list[set] = [set() for _ in range(n)]
+    robot_seq = {}
+
+    async def viewer(i: int, ready: asyncio.Event, counter: list):
+        async with connect(url, max_size=None, compression=None, open_timeout=30) as ws:
+            counter[0] += 1
+            if counter[0] == n:
+                ready.set()
+            async for text in ws:
+                now = time.time()
+                if '"kind":"state"' not in text[:60]:
+                    continue
+                d = json.loads(text)["data"]
+                seen[i].add(d["seq"])
+                lat[i].append((d["seq"], now - d["t"]))
+
+    async def run():
+        ready = asyncio.Event()
+        counter = [0]
+        tasks = []
+        for i in range(n):
+            tasks.append(asyncio.create_task(viewer(i, ready, counter)))
+            if i % 20 == 19:
+                await asyncio.sleep(0.02)
+        await asyncio.wait_for(ready.wait(), 60)
+        print("ready", flush=True)
+        line = await asyncio.get_running_loop().run_in_executor(None, sys.stdin.readline)
+        _, s0, s1 = line.split()
+        s0, s1 = int(s0), int(s1)
+        await asyncio.sleep(0.5)  # stragglers
+        for t in tasks:
+            t.cancel()
+        await asyncio.gather(*tasks, return_exceptions=True)
+        want = s1 - s0 + 1
+        per = [len([s for s in seen[i] if s0 <= s <= s1]) / want for i in range(n)]
+        lats = [1000 * x for i in range(n) for (s, x) in lat[i] if s0 <= s <= s1]
+        print(json.dumps({"delivered_min": min(per), "delivered_mean": sum(per) / n,
+                          "p50_ms": pct(lats, 0.5), "p99_ms": pct(lats, 0.99), "max_ms": max(lats) if lats else None,
+                          "frames": want}), flush=True)
+
+    _ = robot_seq
+    asyncio.run(run())
+
+
+# ---- the stack ------------------------------------------------------------------
+
+def make_stack(services, sets, data_dir):
+    from teleolearn import config as config_mod
+    from teleolearn.bus import open_router
+    from teleolearn.deploy.supervisor import Supervisor
+
+    port = free_port()
+    cfg = config_mod.load("default", sets=list(sets))
+    cfg.bus.namespace = "bench" + uuid.uuid4().hex[:8]
+    cfg.bus.connect = [f"tcp/127.0.0.1:{port}"]
+    cfg.gateway.host = "127.0.0.1"
+    cfg.gateway.port = free_port()
+    cfg.gateway.operator_token, cfg.gateway.viewer_token = OP_TOKEN, VIEW_TOKEN
+    router = open_router(cfg.bus.connect)
+    sup = Supervisor(cfg, data_dir, services, start_router=False, quiet=True)
+    sup.start(timeout=60)
+    return cfg, router, sup
+
+
+def zenoh_rtt(cfg, n: int) -> list[float]:
+    from teleolearn import contract as c
+    from teleolearn.bus import Bus
+
+    child = subprocess.Popen([sys.executable, __file__, "--echo", cfg.bus.connect[0], cfg.bus.namespace],
+                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    bus = Bus(cfg.bus, "bench")
+    try:
+        assert child.stdout.readline().strip() == "ready"
+        key = f"tl/{cfg.bus.namespace}/bench/echo"
+        payload = c.encode(c.OperatorCommand(episode_id=str(uuid.uuid4()), step=12, action=1))
+        end = time.monotonic() + 10
+        while not bus.alive(timeout=0.5).get("echo") and time.monotonic() < end:
+            time.sleep(0.05)
+        out = []
+        for i in range(n + 50):
+            t0 = time.perf_counter()
+            replies = list(bus.session.get(key, payload=payload, timeout=5.0))
+            dt = time.perf_counter() - t0
+            assert replies and replies[0].ok is not None
+            if i >= 50:
+                out.append(1000 * dt)
+        return out
+    finally:
+        bus.close()
+        child.stdin.write("\n")
+        child.stdin.flush()
+        child.wait(10)
+
+
+class Stream(threading.Thread):
+    """The gateway's WebSocket, each frame stamped on receipt."""
+
+    def __init__(self, url: str):
+        super().__init__(daemon=True)
+        from websockets.sync.client import connect
+
+        self.ws = connect(url, max_size=None, compression=None)
+        self.q: queue.Queue = queue.Queue()
+
+    def run(self):
+        try:
+            for text in self.ws:
+                self.q.put((time.perf_counter(), json.loads(text)))
+        except Exception:
+            pass
+
+    def close(self):
+        self.ws.close()
+
+
+def operator_steps(cfg, n: int) -> dict:
+    host, port = cfg.gateway.host, cfg.gateway.port
+    stream = Stream(f"ws://{host}:{port}/ws?token={OP_TOKEN}&client_id=bench")
+    stream.start()
+    conn = http.client.HTTPConnection(host, port)
+    hdr = {"Authorization": f"Bearer {OP_TOKEN}", "X-Client-Id": "bench", "Content-Type": "application/json"}
+
+    def post(path, body=None):
+        conn.request("POST", path, body=json.dumps(body) if body is not None else None, headers=hdr)
+        r = conn.getresponse()
+        return r.status, json.loads(r.read())
+
+    def next_turn(timeout=10.0):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            try:
+                _, f = stream.q.get(timeout=0.5)
+            except queue.Empty:
+                continue
+            d = f.get("data") or {}
+            if f["kind"] == "event" and d.get("type") == "turn" and d.get("who") == "operator":
+                return d
+        raise TimeoutError("no operator turn")
+
+    status, body = post("/api/episode/start")
+    assert status == 200, body
+    turn = next_turn()
+    steps, replies, turns, refused = [], [], [], 0
+    actions = (0, 1, 0, 2)
+    i = 0
+    try:
+        while len(steps) < n + 20:
+            t0 = time.perf_counter()
+            status, body = post("/api/command", {"episode_id": turn["episode_id"], "step": turn["step"],
+                                                 "action": actions[i % 4]})
+            t_reply = time.perf_counter()
+            i += 1
+            if status != 200:
+                refused += 1
+                turn = next_turn()
+                continue
+            # The resulting state: the sim's state frame or the arbiter's step event (which carries the
+            # same state), whichever reaches the WebSocket first (two publishers: no order between them).
+            t_step, seq, seen = None, None, {}
+            while True:
+                t, f = stream.q.get(timeout=10)
+                d = f.get("data") or {}
+                if f["kind"] == "state" and not d.get("walking"):
+                    seen[d["seq"]] = t
+                elif f["kind"] == "event" and d.get("type") == "step" and d.get("step") == turn["step"]:
+                    t_step, seq = t, d["state"]["seq"]
+                elif t_step is not None and f["kind"] == "event" and d.get("type") == "turn" \
+                        and d.get("who") == "operator":
+                    turn = d
+                    break
+            t_state = min(t_step, seen.get(seq, t_step))
+            steps.append(1000 * (t_state - t0))
+            replies.append(1000 * (t_reply - t0))
+            turns.append(1000 * (t - t0))
+    finally:
+        conn.close()
+        stream.close()
+    steps, replies, turns = steps[20:], replies[20:], turns[20:]
+    return {"steps": len(steps), "refused": refused,
+            "operator_step_ms_p50": pct(steps, 0.5), "operator_step_ms_p99": pct(steps, 0.99),
+            "operator_step_ms_mean": statistics.fmean(steps),
+            "http_reply_ms_p50": pct(replies, 0.5), "http_reply_ms_p99": pct(replies, 0.99),
+            "next_turn_ms_p50": pct(turns, 0.5), "next_turn_ms_p99": pct(turns, 0.99)}
+
+
+def fanout(cfg, levels, seconds: float, hz: float = 30.0) -> list[dict]:
+    from teleolearn import contract as c
+    from teleolearn.bus import Bus
+
+    bus = Bus(cfg.bus, "bench-sim")
+    pub = bus.publisher(bus.keys.sim_state("operator"))
+    url = f"ws://{cfg.gateway.host}:{cfg.gateway.port}/ws?token={VIEW_TOKEN}"
+    seq = 0
+    rows = []
+    try:
+        for n in levels:
+            child = subprocess.Popen([sys.executable, __file__, "--viewers", url, str(n)], stdin=subprocess.PIPE,
+                                     stdout=subprocess.PIPE, text=True)
+            try:
+                line = child.stdout.readline().strip()
+                if line != "ready":
+                    rows.append({"viewers": n, "error": f"viewers did not connect ({line!r})", "ok": False})
+                    break
+                time.sleep(0.3)
+                s0 = seq + 1
+                period = 1.0 / hz
+                t_next = time.perf_counter()
+                end = t_next + seconds
+                while t_next < end:
+                    seq += 1
+                    st = c.State(robot="operator", seq=seq, t=time.time(), pose=(1.0, 2.0, 0.5), ball=(3.0, 1.0),
+                                 distance=2.2, angle=-0.4, walking=True, fidelity="kinematic", physics=False)
+                    pub.put(c.encode(st))
+                    t_next += period
+                    time.sleep(max(0.0, t_next - time.perf_counter()))
+                child.stdin.write(f"go {s0} {seq}\n")
+                child.stdin.flush()
+                res = json.loads(child.stdout.readline())
+            finally:
+                child.stdin.close()
+                child.wait(30)
+            res["viewers"] = n
+            res["ok"] = res["p99_ms"] < 50.0 and res["delivered_min"] >= 0.99
+            rows.append(res)
+            print(f"  {n:4d} viewers: p50 {res['p50_ms']:6.2f} ms  p99 {res['p99_ms']:6.2f} ms  "
+                  f"delivered min {100 * res['delivered_min']:6.2f} %  {'ok' if res['ok'] else 'FAIL'}", flush=True)
+            if not res["ok"]:
+                break
+    finally:
+        bus.close()
+    return rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--echo", nargs=2)
+    ap.add_argument("--viewers", nargs=2)
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--steps", type=int, default=1000)
+    args = ap.parse_args()
+    if args.echo:
+        return echo_main(*args.echo)
+    if args.viewers:
+        return viewers_main(args.viewers[0], int(args.viewers[1]))
+
+    n_steps = 200 if args.quick else args.steps
+    levels = [1, 50, 100, 200] if args.quick else [1, 25, 50, 100, 150, 200, 250, 300, 400, 500]
+    seconds = 2.0 if args.quick else 4.0
+    out: dict = {"name": "chain", "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
+                                              "platform": platform.platform()},
+                 "when": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    with tempfile.TemporaryDirectory() as tmp:
+        sets = ["sim.fidelity=kinematic", "sim.pace=fast", "arbiter.schedule=operator", "learner.train=false",
+                "eval.enabled=false", "task.max_steps=1000"]
+        cfg, router, sup = make_stack(("sim", "learner", "arbiter", "gateway"), sets, Path(tmp) / "chain")
+        try:
+            print("bare Zenoh round trip (query/reply, two processes, through the router) ...", flush=True)
+            rtt = zenoh_rtt(cfg, 2000)
+            out["zenoh_rtt_ms_p50"], out["zenoh_rtt_ms_p99"] = pct(rtt, 0.5), pct(rtt, 0.99)
+            print(f"operator step x{n_steps}: HTTP command -> gateway -> arbiter -> sim (kinematic, fast) -> "
+                  "state on the WebSocket ...", flush=True)
+            out.update(operator_steps(cfg, n_steps))
+        finally:
+            sup.stop()
+            router.close()
+        cfg, router, sup = make_stack(("gateway",), ["sim.display_hz=30"], Path(tmp) / "fanout")
+        try:
+            print("WebSocket fan-out at 30 Hz (states published on the bus, viewers in another process):", flush=True)
+            rows = fanout(cfg, levels, seconds)
+        finally:
+            sup.stop()
+            router.close()
+    out["fanout_30hz"] = rows
+    passing = [r["viewers"] for r in rows if r.get("ok")]
+    out["viewers_at_30hz"] = max(passing) if passing else 0
+    out["viewers_tested_max"] = max(r["viewers"] for r in rows)
+    out["operator_step_vs_zenoh_rtt"] = out["operator_step_ms_p50"] / out["zenoh_rtt_ms_p50"]
+    out["targets"] = {"operator_step_ms_p50": 5.0, "operator_step_ms_p99": 20.0, "viewers_at_30hz": 200}
+
+    print("\n| figure | value | baseline / target |")
+    print("|---|---|---|")
+    print(f"| bare Zenoh RTT p50 / p99 | {out['zenoh_rtt_ms_p50']:.3f} / {out['zenoh_rtt_ms_p99']:.3f} ms | baseline |")
+    print(f"| operator step p50 | {out['operator_step_ms_p50']:.2f} ms | target <= 5 ms; "
+          f"{out['operator_step_vs_zenoh_rtt']:.1f} x Zenoh RTT |")
+    print(f"| operator step p99 | {out['operator_step_ms_p99']:.2f} ms | target <= 20 ms |")
+    print(f"| HTTP reply p50 (accepted) | {out['http_reply_ms_p50']:.2f} ms | |")
+    print(f"| viewers at 30 Hz | {out['viewers_at_30hz']} (tested up to {out['viewers_tested_max']}) | target >= 200 |")
+    RESULTS.mkdir(exist_ok=True)
+    tmp_path = RESULTS / "chain.json.tmp"
+    tmp_path.write_text(json.dumps(out, indent=1))
+    tmp_path.replace(RESULTS / "chain.json")
+    print(f"wrote {RESULTS / 'chain.json'}")
+
+
+if __name__ == "__main__":
+    main()
