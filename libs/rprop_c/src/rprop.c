@@ -762,6 +762,20 @@ static int params_valid(const rp_train_params *p)
 }
 
 static double sgn(double x) { return (x > 0) - (x < 0); }
+static double dmin(double a, double b) { return a < b ? a : b; }
+static double dmax(double a, double b) { return a > b ? a : b; }
+
+static void store_weights(rp_net *net, const double *w)
+{
+    const size_t nw = net->n_weights;
+    if (net->dtype == RP_FLOAT32) {
+        float *d = net->w;
+        for (size_t k = 0; k < nw; k++)
+            d[k] = (float)w[k];
+    } else {
+        memcpy(net->w, w, nw * sizeof(double));
+    }
+}
 
 static int all_finite(const double *a, size_t n)
 {
@@ -808,8 +822,7 @@ int rp_train(rp_net *net, const void *X, const void *Y, size_t n, const rp_train
         if (!isfinite(E) || !all_finite(g, nw)) {
             rc = RP_EDIVERGED;
             if (epoch > 0) { /* back to the last weights with a finite error */
-                for (size_t k = 0; k < nw; k++)
-                    wset(net, k, wprev[k]);
+                store_weights(net, wprev);
                 epoch--;
             }
             E = Elast;
@@ -825,12 +838,12 @@ int rp_train(rp_net *net, const void *X, const void *Y, size_t n, const rp_train
             for (size_t k = 0; k < nw; k++) {
                 double prod = g[k] * gprev[k];
                 if (prod > 0) {
-                    delta[k] = fmin(delta[k] * p.eta_plus, p.delta_max);
+                    delta[k] = dmin(delta[k] * p.eta_plus, p.delta_max);
                     dwprev[k] = -sgn(g[k]) * delta[k];
                     w[k] += dwprev[k];
                     gprev[k] = g[k];
                 } else if (prod < 0) {
-                    delta[k] = fmax(delta[k] * p.eta_minus, p.delta_min);
+                    delta[k] = dmax(delta[k] * p.eta_minus, p.delta_min);
                     w[k] -= dwprev[k];
                     dwprev[k] = 0;
                     gprev[k] = 0;
@@ -845,12 +858,12 @@ int rp_train(rp_net *net, const void *X, const void *Y, size_t n, const rp_train
             for (size_t k = 0; k < nw; k++) {
                 double prod = g[k] * gprev[k];
                 if (prod > 0) {
-                    delta[k] = fmin(delta[k] * p.eta_plus, p.delta_max);
+                    delta[k] = dmin(delta[k] * p.eta_plus, p.delta_max);
                     dwprev[k] = -sgn(g[k]) * delta[k];
                     w[k] += dwprev[k];
                     gprev[k] = g[k];
                 } else if (prod < 0) {
-                    delta[k] = fmax(delta[k] * p.eta_minus, p.delta_min);
+                    delta[k] = dmax(delta[k] * p.eta_minus, p.delta_min);
                     if (E > Eprev)
                         w[k] -= dwprev[k];
                     dwprev[k] = 0;
@@ -866,9 +879,9 @@ int rp_train(rp_net *net, const void *X, const void *Y, size_t n, const rp_train
             for (size_t k = 0; k < nw; k++) {
                 double prod = g[k] * gprev[k];
                 if (prod > 0)
-                    delta[k] = fmin(delta[k] * p.eta_plus, p.delta_max);
+                    delta[k] = dmin(delta[k] * p.eta_plus, p.delta_max);
                 else if (prod < 0)
-                    delta[k] = fmax(delta[k] * p.eta_minus, p.delta_min);
+                    delta[k] = dmax(delta[k] * p.eta_minus, p.delta_min);
                 w[k] -= sgn(g[k]) * delta[k];
                 gprev[k] = g[k];
             }
@@ -877,9 +890,9 @@ int rp_train(rp_net *net, const void *X, const void *Y, size_t n, const rp_train
             for (size_t k = 0; k < nw; k++) {
                 double gk = g[k], prod = gk * gprev[k];
                 if (prod > 0) {
-                    delta[k] = fmin(delta[k] * p.eta_plus, p.delta_max);
+                    delta[k] = dmin(delta[k] * p.eta_plus, p.delta_max);
                 } else if (prod < 0) {
-                    delta[k] = fmax(delta[k] * p.eta_minus, p.delta_min);
+                    delta[k] = dmax(delta[k] * p.eta_minus, p.delta_min);
                     gk = 0;
                 }
                 w[k] -= sgn(gk) * delta[k];
@@ -893,8 +906,7 @@ int rp_train(rp_net *net, const void *X, const void *Y, size_t n, const rp_train
             }
             break;
         }
-        for (size_t k = 0; k < nw; k++)
-            wset(net, k, w[k]);
+        store_weights(net, w);
         Eprev = E;
         Elast = E;
     }
