@@ -120,19 +120,11 @@ static inline V SFX(vdact)(int act, V a)
     }
 }
 
-static void SFX(apply_act)(int act, REAL *z, int rows)
-{
-    if (act == RP_LINEAR)
-        return;
-    for (int k = 0; k < rows * RP_NV; k++)
-        ST(z + (size_t)k * VL, SFX(vact)(act, LD(z + (size_t)k * VL)));
-}
-
 /* ---- forward: Z[j] = b[j] + sum_i W[j][i] A[i], J rows at once --------- */
 
 static inline __attribute__((always_inline)) void
 SFX(fwd_rows)(const int J, const REAL *restrict W, const REAL *restrict b, int n_in,
-              const REAL *restrict A, REAL *restrict Z)
+              const REAL *restrict A, REAL *restrict Z, const int act)
 {
     V acc[RP_RJ][RP_NV];
     for (int r = 0; r < J; r++)
@@ -150,24 +142,37 @@ SFX(fwd_rows)(const int J, const REAL *restrict W, const REAL *restrict b, int n
     }
     for (int r = 0; r < J; r++)
         for (int v = 0; v < RP_NV; v++)
-            ST(Z + (size_t)r * T + v * VL, acc[r][v]);
+            ST(Z + (size_t)r * T + v * VL, SFX(vact)(act, acc[r][v]));
 }
 
-static void SFX(layer_fwd)(const REAL *restrict W, const REAL *restrict b, int n_in, int n_out,
-                           const REAL *restrict A, REAL *restrict Z)
+static inline __attribute__((always_inline)) void
+SFX(layer_fwd_act)(const REAL *restrict W, const REAL *restrict b, int n_in, int n_out,
+                   const REAL *restrict A, REAL *restrict Z, const int act)
 {
     int j = 0;
     for (; j + RP_RJ <= n_out; j += RP_RJ)
-        SFX(fwd_rows)(RP_RJ, W + (size_t)j * n_in, b + j, n_in, A, Z + (size_t)j * T);
+        SFX(fwd_rows)(RP_RJ, W + (size_t)j * n_in, b + j, n_in, A, Z + (size_t)j * T, act);
     switch (n_out - j) {
 #if RP_RJ > 3
-    case 3: SFX(fwd_rows)(3, W + (size_t)j * n_in, b + j, n_in, A, Z + (size_t)j * T); break;
+    case 3: SFX(fwd_rows)(3, W + (size_t)j * n_in, b + j, n_in, A, Z + (size_t)j * T, act); break;
 #endif
 #if RP_RJ > 2
-    case 2: SFX(fwd_rows)(2, W + (size_t)j * n_in, b + j, n_in, A, Z + (size_t)j * T); break;
+    case 2: SFX(fwd_rows)(2, W + (size_t)j * n_in, b + j, n_in, A, Z + (size_t)j * T, act); break;
 #endif
-    case 1: SFX(fwd_rows)(1, W + (size_t)j * n_in, b + j, n_in, A, Z + (size_t)j * T); break;
+    case 1: SFX(fwd_rows)(1, W + (size_t)j * n_in, b + j, n_in, A, Z + (size_t)j * T, act); break;
     default: break;
+    }
+}
+
+/* Layer output = activation(W A + b), the activation applied in registers. */
+static void SFX(layer_fwd)(const REAL *restrict W, const REAL *restrict b, int n_in, int n_out,
+                           const REAL *restrict A, REAL *restrict Z, int act)
+{
+    switch (act) {
+    case RP_SIGMOID: SFX(layer_fwd_act)(W, b, n_in, n_out, A, Z, RP_SIGMOID); break;
+    case RP_TANH: SFX(layer_fwd_act)(W, b, n_in, n_out, A, Z, RP_TANH); break;
+    case RP_RELU: SFX(layer_fwd_act)(W, b, n_in, n_out, A, Z, RP_RELU); break;
+    default: SFX(layer_fwd_act)(W, b, n_in, n_out, A, Z, RP_LINEAR); break;
     }
 }
 
@@ -175,7 +180,8 @@ static void SFX(layer_fwd)(const REAL *restrict W, const REAL *restrict b, int n
 
 static inline __attribute__((always_inline)) void
 SFX(bwd_rows)(const int I, const REAL *restrict W /* &W[0][i0] */, int n_in, int n_out,
-              const REAL *restrict D, REAL *restrict Din /* rows i0.. */)
+              const REAL *restrict D, const REAL *restrict A_in /* rows i0.. */, REAL *restrict Din,
+              const int act_in)
 {
     V acc[RP_RJ][RP_NV];
     for (int r = 0; r < I; r++)
@@ -192,30 +198,41 @@ SFX(bwd_rows)(const int I, const REAL *restrict W /* &W[0][i0] */, int n_in, int
         }
     }
     for (int r = 0; r < I; r++)
-        for (int v = 0; v < RP_NV; v++)
-            ST(Din + (size_t)r * T + v * VL, acc[r][v]);
+        for (int v = 0; v < RP_NV; v++) {
+            size_t o = (size_t)r * T + v * VL;
+            ST(Din + o, act_in == RP_LINEAR ? acc[r][v] : acc[r][v] * SFX(vdact)(act_in, LD(A_in + o)));
+        }
 }
 
-static void SFX(layer_bwd)(const REAL *restrict W, int n_in, int n_out, const REAL *restrict D,
-                           const REAL *restrict A_in, int act_in, REAL *restrict Din)
+static inline __attribute__((always_inline)) void
+SFX(layer_bwd_act)(const REAL *restrict W, int n_in, int n_out, const REAL *restrict D,
+                   const REAL *restrict A_in, const int act_in, REAL *restrict Din)
 {
     int i = 0;
     for (; i + RP_RJ <= n_in; i += RP_RJ)
-        SFX(bwd_rows)(RP_RJ, W + i, n_in, n_out, D, Din + (size_t)i * T);
+        SFX(bwd_rows)(RP_RJ, W + i, n_in, n_out, D, A_in + (size_t)i * T, Din + (size_t)i * T, act_in);
     switch (n_in - i) {
 #if RP_RJ > 3
-    case 3: SFX(bwd_rows)(3, W + i, n_in, n_out, D, Din + (size_t)i * T); break;
+    case 3: SFX(bwd_rows)(3, W + i, n_in, n_out, D, A_in + (size_t)i * T, Din + (size_t)i * T, act_in); break;
 #endif
 #if RP_RJ > 2
-    case 2: SFX(bwd_rows)(2, W + i, n_in, n_out, D, Din + (size_t)i * T); break;
+    case 2: SFX(bwd_rows)(2, W + i, n_in, n_out, D, A_in + (size_t)i * T, Din + (size_t)i * T, act_in); break;
 #endif
-    case 1: SFX(bwd_rows)(1, W + i, n_in, n_out, D, Din + (size_t)i * T); break;
+    case 1: SFX(bwd_rows)(1, W + i, n_in, n_out, D, A_in + (size_t)i * T, Din + (size_t)i * T, act_in); break;
     default: break;
     }
-    if (act_in != RP_LINEAR)
-        for (int k = 0; k < n_in * RP_NV; k++)
-            ST(Din + (size_t)k * VL,
-               LD(Din + (size_t)k * VL) * SFX(vdact)(act_in, LD(A_in + (size_t)k * VL)));
+}
+
+/* Din = (W^T D) * activation'(A_in), the derivative applied in registers. */
+static void SFX(layer_bwd)(const REAL *restrict W, int n_in, int n_out, const REAL *restrict D,
+                           const REAL *restrict A_in, int act_in, REAL *restrict Din)
+{
+    switch (act_in) {
+    case RP_SIGMOID: SFX(layer_bwd_act)(W, n_in, n_out, D, A_in, RP_SIGMOID, Din); break;
+    case RP_TANH: SFX(layer_bwd_act)(W, n_in, n_out, D, A_in, RP_TANH, Din); break;
+    case RP_RELU: SFX(layer_bwd_act)(W, n_in, n_out, D, A_in, RP_RELU, Din); break;
+    default: SFX(layer_bwd_act)(W, n_in, n_out, D, A_in, RP_LINEAR, Din); break;
+    }
 }
 
 /* ---- gradient: G[j][i] += D[j] * A[i] per lane, J x I block ------------- */
@@ -287,8 +304,7 @@ static void SFX(tile_forward)(const rp_net *net, const REAL *w, const REAL *x, R
     const REAL *a = x;
     for (int l = 1; l < net->n_layers; l++) {
         int n_in = net->sizes[l - 1], n_out = net->sizes[l];
-        SFX(layer_fwd)(w + net->woff[l], w + net->boff[l], n_in, n_out, a, act[l]);
-        SFX(apply_act)(net->acts[l - 1], act[l], n_out);
+        SFX(layer_fwd)(w + net->woff[l], w + net->boff[l], n_in, n_out, a, act[l], net->acts[l - 1]);
         a = act[l];
     }
 }
