@@ -70,10 +70,14 @@ def flops_per_epoch(n: int) -> float:
     return 6.0 * NFQ_WEIGHTS * n
 
 
-def best_time(fn, repeats: int) -> tuple[float, float]:
-    """(best wall seconds, process CPU seconds of that run) over repeats."""
+def best_time(fn, repeats: int, cap_s: float = 15.0) -> tuple[float, float]:
+    """(best wall seconds, process CPU seconds of that run) over repeats; no new
+    repeat starts once cap_s seconds have been spent (slow baselines run once)."""
     best, cpu = float("inf"), 0.0
+    start = time.perf_counter()
     for _ in range(repeats):
+        if time.perf_counter() - start > cap_s:
+            break
         c0, t0 = time.process_time(), time.perf_counter()
         fn()
         t, c = time.perf_counter() - t0, time.process_time() - c0
