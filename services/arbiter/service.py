@@ -164,6 +164,7 @@ class Arbiter:
             "weights_version": self.qnet.version if self.qnet else self.policy_version,
             "last_evaluation": self.last_eval, "outbox_pending": self.store.outbox_pending(),
             "services_up": sorted(s for s, inst in self.up.items() if inst),
+            "rejected_messages": dict(self.bus.rejected),
             "state": ep.state.model_dump() if ep and ep.state else None,
         }
 
