@@ -18,9 +18,9 @@ class QNetwork:
         self.net, self.task, self.output_scale, self.version = net, task, output_scale, version
 
     def q(self, states) -> np.ndarray:
-        """Costs Q(s, a) for every action: (n_states, n_actions)."""
-        x = self.task.network_inputs(states)
-        return self.net.forward(x).reshape(-1, self.task.n_actions) * self.output_scale
+        """Costs Q(s, a) for every action: (n_states, n_actions), one batched C call."""
+        s = np.asarray(states, dtype=self.net.dtype).reshape(-1, 2)
+        return self.net.q_values(s, self.task.n_actions) * self.output_scale
 
     def greedy(self, state) -> tuple[int, np.ndarray]:
         q = self.q([state])[0]

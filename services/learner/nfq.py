@@ -53,12 +53,28 @@ def new_network(cfg: LearnerConfig, n_actions: int, seed: int) -> MLP:
     )
 
 
+def goal_states(task: TaskConfig, n: int) -> np.ndarray:
+    """``n`` fixed task-feature states inside S+ (distance <= goal, |angle| < goal angle), for hint-to-goal."""
+    rng = np.random.default_rng(12345)
+    d = rng.uniform(0.0, task.goal_distance_m, n) / task.distance_scale_m
+    a = np.radians(rng.uniform(-task.goal_angle_deg, task.goal_angle_deg, n))
+    return np.column_stack([np.minimum(d, 1.0), (a + np.pi) / (2 * np.pi)])
+
+
 def make_patterns(samples: Samples, q_next: np.ndarray, task: TaskConfig, cfg: LearnerConfig):
     """Inputs (state, one-hot action) and cost targets, before output scaling."""
     n, na = len(samples), len(task.actions)
     gamma = task.gamma
+    if cfg.q_clip:
+        q_next = np.clip(q_next, 0.0, task.step_cost / (1.0 - gamma))
     chosen = np.where(samples.terminal, samples.cost, samples.cost + gamma * q_next.min(axis=1))
     rows_s, rows_a, targets = [samples.s], [samples.a], [chosen]
+    if cfg.hint_to_goal > 0:
+        hint = goal_states(task, cfg.hint_to_goal)
+        for b in range(na):
+            rows_s.append(hint)
+            rows_a.append(np.full(len(hint), b))
+            targets.append(np.full(len(hint), task.goal_cost))
     if cfg.modified_targets:
         op = np.flatnonzero(samples.by_operator)
         other_cost = samples.cost[op].copy()
@@ -92,7 +108,7 @@ def train_cycle(samples: Samples, current: QNetwork | None, cfg: LearnerConfig, 
     if cfg.reinit_each_cycle or cycle == 0:
         net = new_network(cfg, task.n_actions, cfg.seed + cycle)
     else:
-        net = current.net
+        net = current.net.copy()  # the current network keeps answering policy queries meanwhile
     # 3. Full-batch RPROP in C.
     res = net.train(
         x, y_net, epochs=cfg.epochs, algorithm=cfg.algorithm, eta_plus=cfg.eta_plus, eta_minus=cfg.eta_minus,
