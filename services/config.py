@@ -93,6 +93,11 @@ class LearnerConfig:
     # Target for the non-chosen actions of an operator's goal step (thesis silent).
     operator_goal_other_target: str = "step_cost_plus_max"  # or "max"
     modified_targets: bool = True  # eq. 6.1; False = plain NFQ targets
+    # Clip the Q(s', .) used in targets to [0, step_cost / (1 - gamma)], the range a discounted cost can take
+    # (keeps the eq. 6.1 max-targets from feeding on the network's own extrapolation).
+    q_clip: bool = False
+    # Riedmiller's hint-to-goal heuristic: this many artificial states inside S+, every action target goal_cost.
+    hint_to_goal: int = 0
     seed: int = 0
     train: bool = True  # False: store samples but never train (tests' control arm)
 
