@@ -79,6 +79,7 @@ class WalkEngine:
         self.trajectory = None
         self.t = 0.0
         self.target: np.ndarray | None = None  # plan-frame robot-frame target of the current walk
+        self._stand_q: np.ndarray | None = None
         self.stand()
 
     # ------------------------------------------------------------ set-up
@@ -110,7 +111,14 @@ class WalkEngine:
         self.solver.add_joint_space_half_spaces_constraint(A, np.zeros(2))
 
     def stand(self) -> None:
-        """Standing pose, feet centred on the plan frame's origin."""
+        """Standing pose, feet centred on the plan frame's origin (the same joint angles every time)."""
+        if getattr(self, "_stand_q", None) is not None:
+            self.robot.state.q = self._stand_q.copy()
+            self.robot.state.qd = np.zeros_like(self.robot.state.qd)
+            self.robot.update_kinematics()
+            self.trajectory = None
+            self.t = 0.0
+            return
         self.tasks.reach_initial_pose(planar(0, self.p.feet_spacing / 2, 0), self.p.feet_spacing, self.p.com_height, self.p.trunk_pitch)
         # reach_initial_pose moves the masked upper body too: put it back and re-balance the CoM
         for name, v in POSTURE.items():
@@ -121,6 +129,7 @@ class WalkEngine:
             self.robot.update_kinematics()
             self.solver.solve(True)
         self.robot.update_kinematics()
+        self._stand_q = self.robot.state.q.copy()
         self.trajectory = None
         self.t = 0.0
 

@@ -1,0 +1,140 @@
+"""Fit the kinematic motion model to the dynamic walk; writes ``data/kinematic_fit.json``.
+
+For each action (the task's actions of every profile), many dynamic runs: a
+reset at a random pose on a floor of random friction (``SimConfig.friction``),
+one random warm-up action (so the measured action starts, as in an episode,
+from where the last one ended), then the measured action. Per action: the
+mean and covariance of the reached displacement (x, y, theta in the start's
+robot frame, from MuJoCo's ground truth after settling) and the mean and
+standard deviation of its duration. ``KinematicFidelity`` samples from them.
+
+    python -m teleolearn.sim.fit_kinematic            # 100 runs per action
+    python -m teleolearn.sim.fit_kinematic --runs 20 --out /tmp/fit.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import subprocess
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+from teleolearn.config import Config, SimConfig, thesis_overrides
+from teleolearn.sim.dynamic import DynamicFidelity
+from teleolearn.sim.fidelity import MOTION_MODEL_FILE
+from teleolearn.task import wrap_angle
+
+Move = tuple[float, float, float]
+
+
+def displacement(start, end) -> tuple[float, float, float]:
+    """``end`` in the robot frame of ``start``."""
+    c, s = math.cos(start[2]), math.sin(start[2])
+    dx, dy = end[0] - start[0], end[1] - start[1]
+    return (c * dx + s * dy, -s * dx + c * dy, wrap_angle(end[2] - start[2]))
+
+
+def task_actions() -> list[Move]:
+    """Every action of every profile (the default's mirrored right turn and the thesis's printed one)."""
+    out: list[Move] = []
+    for acts in (Config().task.actions, tuple(tuple(a) for a in thesis_overrides()["task"]["actions"])):
+        for a in acts:
+            a = tuple(float(v) for v in a)
+            if a not in out:
+                out.append(a)
+    return out
+
+
+def sample(fid: DynamicFidelity, move: Move, warmups: list[Move], rng: np.random.Generator) -> dict:
+    pose = (float(rng.uniform(-2, 2)), float(rng.uniform(-2, 2)), float(rng.uniform(-math.pi, math.pi)))
+    fid.reset(pose, (pose[0] + 1.0, pose[1]))
+    fid.act(warmups[int(rng.integers(len(warmups)))])
+    start = fid.pose
+    falls = fid.falls
+    res = fid.act(move)
+    return {"d": displacement(start, res.pose), "duration": res.duration, "fell": res.fell or fid.falls > falls}
+
+
+def run(moves: list[Move], runs: int, seed: int, cfg: SimConfig | None = None, progress: bool = False) -> dict:
+    cfg = cfg or SimConfig(fidelity="dynamic")
+    fid = DynamicFidelity(cfg, seed=seed)
+    rng = np.random.default_rng(seed)
+    out = {}
+    for move in moves:
+        rows = []
+        for k in range(runs):
+            rows.append(sample(fid, move, moves, rng))
+            if progress and (k + 1) % 20 == 0:
+                print(f"  {move}: {k + 1}/{runs}", flush=True)
+        out[move] = rows
+    return out
+
+
+def summarise(move: Move, rows: list[dict]) -> dict:
+    ok = [r for r in rows if not r["fell"]]
+    d = np.array([r["d"] for r in ok])
+    dur = np.array([r["duration"] for r in ok])
+    cov = np.cov(d.T) if len(d) > 1 else np.zeros((3, 3))
+    return {
+        "command": list(move),
+        "mean": d.mean(axis=0).tolist(),
+        "cov": cov.tolist(),
+        "duration_mean": float(dur.mean()),
+        "duration_sd": float(dur.std(ddof=1)) if len(dur) > 1 else 0.0,
+        "n": len(ok),
+        "falls": len(rows) - len(ok),
+    }
+
+
+def git_commit() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True,
+                              cwd=Path(__file__).parent).stdout.strip()
+    except Exception:
+        return ""
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=100)
+    ap.add_argument("--seed", type=int, default=12345)
+    ap.add_argument("--out", type=Path, default=MOTION_MODEL_FILE)
+    a = ap.parse_args(argv)
+    cfg = SimConfig(fidelity="dynamic")
+    moves = task_actions()
+    t0 = time.perf_counter()
+    data = run(moves, a.runs, a.seed, cfg, progress=True)
+    actions = [summarise(m, rows) for m, rows in data.items()]
+    from teleolearn.sim.walk.params import WalkParams
+
+    doc = {
+        "actions": actions,
+        "what": "kinematic motion model fitted to the dynamic NAO walk (MuJoCo ground truth after settling); "
+                "displacement (x, y, theta) in the start's robot frame",
+        "protocol": "reset at a random pose, floor friction uniform in sim.friction, one random warm-up action, "
+                    "then the measured action",
+        "runs_per_action": a.runs,
+        "seed": a.seed,
+        "friction": list(cfg.friction),
+        "physics_dt": cfg.physics_dt,
+        "walk_params": dataclasses.asdict(WalkParams()),
+        "made": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "git_commit": git_commit(),
+        "wall_s": round(time.perf_counter() - t0, 1),
+    }
+    a.out.write_text(json.dumps(doc, indent=1) + "\n")
+    for s in actions:
+        print(f"{tuple(round(v, 4) for v in s['command'])}: mean {np.round(s['mean'], 4).tolist()} "
+              f"sd {np.round(np.sqrt(np.diag(s['cov'])), 4).tolist()} duration {s['duration_mean']:.2f} s "
+              f"n {s['n']} falls {s['falls']}")
+    print("wrote", a.out)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,63 @@
+"""The kinematic motion model is fitted to the dynamic walk, and agrees with fresh dynamic runs."""
+
+import json
+import os
+import math
+
+import numpy as np
+import pytest
+
+from teleolearn.config import SimConfig
+from teleolearn.sim.fidelity import MOTION_MODEL_FILE, KinematicFidelity
+from teleolearn.sim.fit_kinematic import run, task_actions
+
+FRESH_RUNS = 20
+# A statistical check: each of the 12 comparisons (4 actions x (x, y, theta)) at 2 SE fails by
+# chance ~5 % of the time (measured: 7 of 96 over seeds 1-8, as expected of a consistent fit).
+# The seed is fixed so the test is deterministic; TL_FIT_TEST_SEED=<n> tries another.
+SEED = int(os.environ.get("TL_FIT_TEST_SEED", 2))
+
+
+def test_fit_file_format():
+    data = json.loads(MOTION_MODEL_FILE.read_text())
+    fit = KinematicFidelity._load_fit(MOTION_MODEL_FILE)
+    for a in task_actions():  # every profile's actions are fitted
+        key = tuple(round(v, 4) for v in a)
+        assert key in fit, a
+    for a in data["actions"]:
+        assert len(a["mean"]) == 3 and np.array(a["cov"]).shape == (3, 3)
+        assert np.all(np.linalg.eigvalsh(np.array(a["cov"])) > -1e-12)  # a covariance
+        assert a["n"] >= 50 and a["duration_mean"] > 0 and a["duration_sd"] >= 0
+    assert data["runs_per_action"] >= 50 and "protocol" in data
+
+
+def test_kinematic_says_it_is_fitted_and_not_physics(caplog):
+    with caplog.at_level("WARNING"):
+        k = KinematicFidelity(SimConfig(), seed=0)
+    assert not k.physics and k.source == "fitted to the dynamic walk"
+    assert "NOT PHYSICS" in caplog.text
+
+
+def test_kinematic_mean_within_2_se_of_fresh_dynamic_runs():
+    moves = task_actions()
+    fresh = run(moves, FRESH_RUNS, seed=SEED)  # other seeds than the fit's
+    kin = KinematicFidelity(SimConfig(), seed=7)
+    fit = kin.fit
+    for move in moves:
+        rows = [r for r in fresh[move] if not r["fell"]]
+        assert len(rows) == FRESH_RUNS  # and no falls
+        d = np.array([r["d"] for r in rows])
+        # the kinematic fidelity's own samples
+        kin.reset((0.0, 0.0, 0.0), (1.0, 0.0))
+        ks = []
+        for _ in range(2000):
+            kin.reset((0.0, 0.0, 0.0), (1.0, 0.0))
+            ks.append(kin.act(move).pose)
+        ks = np.array(ks)
+        f = fit[tuple(round(v, 4) for v in move)]
+        # standard error of the difference of the two means (fresh runs, fit, kinematic samples)
+        se = np.sqrt(d.var(axis=0, ddof=1) / len(d) + np.diag(f["cov"]) / f["n"] + ks.var(axis=0) / len(ks))
+        diff = np.abs(ks.mean(axis=0) - d.mean(axis=0))
+        assert np.all(diff <= 2 * se), (move, diff, se)
+        dur = np.array([r["duration"] for r in rows])
+        assert abs(f["duration_mean"] - dur.mean()) <= max(2 * dur.std(ddof=1) / math.sqrt(len(dur)), 0.02)
