@@ -12,11 +12,11 @@ from __future__ import annotations
 import json
 import sqlite3
 import threading
-from functools import wraps
 import time
 from pathlib import Path
 
 from teleolearn import contract as c
+from teleolearn.sqlite import Transaction, connect, locked
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS runs (
@@ -50,45 +50,11 @@ CREATE TABLE IF NOT EXISTS outbox (
 """
 
 
-
-def locked(method):
-    """One connection shared by threads: each public method runs alone, so transactions never interleave."""
-
-    @wraps(method)
-    def inner(self, *args, **kwargs):
-        with self.lock:
-            return method(self, *args, **kwargs)
-
-    return inner
-
-
-class Transaction:
-    """BEGIN IMMEDIATE ... COMMIT, or ROLLBACK on any error: all of it or none of it.
-
-    (With isolation_level=None, sqlite3's own `with connection:` does not open a transaction.)
-    """
-
-    def __init__(self, db: sqlite3.Connection):
-        self.db = db
-
-    def __enter__(self):
-        self.db.execute("BEGIN IMMEDIATE")
-        return self.db
-
-    def __exit__(self, exc_type, *_):
-        self.db.execute("ROLLBACK" if exc_type else "COMMIT")
-        return False
-
-
 class ArbiterStore:
     def __init__(self, path: Path):
-        path.parent.mkdir(parents=True, exist_ok=True)
         self.lock = threading.RLock()
-        self.db = sqlite3.connect(path, isolation_level=None, check_same_thread=False)
+        self.db = connect(path, SCHEMA)
         self.db.row_factory = sqlite3.Row
-        self.db.execute("PRAGMA journal_mode=WAL")
-        self.db.execute("PRAGMA synchronous=FULL")
-        self.db.executescript(SCHEMA)
 
     # ---- runs and episodes -------------------------------------------------
     @locked

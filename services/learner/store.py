@@ -10,15 +10,14 @@ from __future__ import annotations
 
 import json
 import logging
-import sqlite3
 import threading
-from functools import wraps
 import time
 from pathlib import Path
 
 import numpy as np
 
 from teleolearn import contract as c
+from teleolearn.sqlite import Transaction, connect, locked
 from teleolearn.learner.nfq import Samples
 
 log = logging.getLogger("teleolearn.learner.store")
@@ -54,44 +53,10 @@ def _row(t: c.Transition) -> tuple:
     )
 
 
-
-def locked(method):
-    """One connection shared by threads: each public method runs alone, so transactions never interleave."""
-
-    @wraps(method)
-    def inner(self, *args, **kwargs):
-        with self.lock:
-            return method(self, *args, **kwargs)
-
-    return inner
-
-
-class Transaction:
-    """BEGIN IMMEDIATE ... COMMIT, or ROLLBACK on any error: all of it or none of it.
-
-    (With isolation_level=None, sqlite3's own `with connection:` does not open a transaction.)
-    """
-
-    def __init__(self, db: sqlite3.Connection):
-        self.db = db
-
-    def __enter__(self):
-        self.db.execute("BEGIN IMMEDIATE")
-        return self.db
-
-    def __exit__(self, exc_type, *_):
-        self.db.execute("ROLLBACK" if exc_type else "COMMIT")
-        return False
-
-
 class LearnerStore:
     def __init__(self, path: Path):
-        path.parent.mkdir(parents=True, exist_ok=True)
         self.lock = threading.RLock()
-        self.db = sqlite3.connect(path, isolation_level=None, check_same_thread=False)
-        self.db.execute("PRAGMA journal_mode=WAL")
-        self.db.execute("PRAGMA synchronous=FULL")
-        self.db.executescript(SCHEMA)
+        self.db = connect(path, SCHEMA)
 
     # ---- ingest ------------------------------------------------------------
     @locked
