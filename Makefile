@@ -18,9 +18,10 @@ $(STAMP): pyproject.toml setup.py
 	$(PIP) install -q -e '.[dev]'
 	touch $@
 
-# The editable install builds the C extension (setup.py cffi_modules); rebuild it when the C changes.
+# The editable install builds the C extension (setup.py cffi_modules); rebuild it when the C changes
+# (build_ffi.py compares timestamps; it needs only cffi and cc, not setuptools' pyproject parsing).
 install: $(STAMP)
-	$(PY) setup.py -q build_ext --inplace
+	$(PY) libs/rprop_c/build_ffi.py
 
 up: install
 	$(PY) -m teleolearn.deploy.supervisor $(if $(LAN),--lan) $(ARGS)

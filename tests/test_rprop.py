@@ -385,6 +385,9 @@ def test_save_load_round_trip(tmp_path, dtype):
     assert np.array_equal(back.forward(X), net.forward(X))
     assert MLP.load(str(path)).n_weights == net.n_weights
     assert np.array_equal(net.copy().weights, net.weights)
+    import pickle
+
+    assert np.array_equal(pickle.loads(pickle.dumps(net)).forward(X), net.forward(X))
 
 
 def test_corrupt_files_rejected(tmp_path):

@@ -123,20 +123,48 @@ def _describe(flags: list[str]) -> str:
     return " ".join(f for f in flags if f not in ("-std=gnu11", "-pthread"))
 
 
-ffibuilder = FFI()
-ffibuilder.cdef(cdef_source())
-_flags = fast_flags()
-print(f"teleolearn.rprop: compiling with {' '.join(_flags)}", file=sys.stderr)
-ffibuilder.set_source(
-    "teleolearn.rprop._rprop",
-    '#include "rprop.h"',
-    sources=[str(p.relative_to(Path.cwd())) if p.is_relative_to(Path.cwd()) else str(p) for p in SOURCES],
-    include_dirs=[str(HERE)],
-    depends=[str(p) for p in DEPENDS],
-    extra_compile_args=_flags + [f'-DRP_BUILD_FLAGS="{_describe(_flags)}"'],
-    extra_link_args=["-pthread"],
-    libraries=["m"],
-)
+def make_builder(absolute: bool = False) -> FFI:
+    ffi = FFI()
+    ffi.cdef(cdef_source())
+    flags = fast_flags()
+    print(f"teleolearn.rprop: compiling with {' '.join(flags)}", file=sys.stderr)
+    cwd = Path.cwd()
+    ffi.set_source(
+        "teleolearn.rprop._rprop",
+        '#include "rprop.h"',
+        sources=[str(p) if absolute or not p.is_relative_to(cwd) else str(p.relative_to(cwd)) for p in SOURCES],
+        include_dirs=[str(HERE)],
+        depends=[str(p) for p in DEPENDS],
+        extra_compile_args=flags + [f'-DRP_BUILD_FLAGS="{_describe(flags)}"'],
+        extra_link_args=["-pthread"],
+        libraries=["m"],
+    )
+    return ffi
+
+
+INPLACE = HERE / "python" / "_rprop.abi3.so"  # where `pip install -e .` puts it too
+
+
+def build_inplace(force: bool = False) -> Path:
+    """Rebuild libs/rprop_c/python/_rprop.abi3.so if a source is newer (what `make install` runs).
+
+    Needs only cffi and a C compiler, not setuptools' pyproject parsing."""
+    deps = [HEADER, *SOURCES, *DEPENDS, Path(__file__).resolve()]
+    if (not force and INPLACE.exists()
+            and max(p.stat().st_mtime for p in deps) <= INPLACE.stat().st_mtime):
+        print(f"teleolearn.rprop: {INPLACE.name} is up to date", file=sys.stderr)
+        return INPLACE
+    ffi = make_builder(absolute=True)
+    with tempfile.TemporaryDirectory() as d:
+        built = Path(ffi.compile(tmpdir=d, target="_rprop.abi3.so", verbose=False))
+        tmp = INPLACE.with_name(INPLACE.name + ".tmp")
+        shutil.copy2(built, tmp)
+        os.replace(tmp, INPLACE)
+    print(f"teleolearn.rprop: built {INPLACE}", file=sys.stderr)
+    return INPLACE
+
 
 if __name__ == "__main__":
-    ffibuilder.compile(verbose=True)
+    build_inplace(force="--force" in sys.argv[1:])
+else:  # setuptools (setup.py cffi_modules) reads this
+    ffibuilder = make_builder()

@@ -134,6 +134,12 @@ int rp_init_fan_in(rp_net *net, uint64_t seed);               /* U(+-1/sqrt(fan_
 /* Forward: X n x n_in -> Y n x n_out (n may be 1). threads as in rp_train_params. */
 int rp_forward(const rp_net *net, const void *X, size_t n, void *Y, int threads);
 
+/* Q for every action of every state in one call: input row (i, a) is
+ * [S[i][0..d-1], one_hot(a)] with d = n_in - n_actions (the contract's
+ * "state2+onehot"); the net must have one output. S: n_states x d,
+ * Q: n_states x n_actions (Q[i][a]). */
+int rp_q_values(const rp_net *net, const void *S, size_t n_states, int n_actions, void *Q, int threads);
+
 /* Full-batch training, in place. result may be NULL. On RP_EDIVERGED the net
  * keeps the last weights whose error was finite. */
 void rp_train_defaults(rp_train_params *params);

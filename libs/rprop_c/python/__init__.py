@@ -264,7 +264,7 @@ class MLP:
     __call__ = forward
 
     def q_values(self, states, n_actions: int, threads: int = 0) -> np.ndarray:
-        """Q for every action of every state in one batched call.
+        """Q for every action of every state in one batched C call (inputs built in C).
 
         The input of (s, a) is [s, one_hot(a)] (the contract's "state2+onehot").
         states (n, n_in - n_actions) -> (n, n_actions).
@@ -276,15 +276,22 @@ class MLP:
         if d < 0:
             raise ValueError(f"the net has {self._layers[0]} inputs, fewer than n_actions={n_actions}")
         S = np.asarray(states)
-        if S.ndim == 1 and d > 0 and S.shape[0] == d:
+        if S.ndim == 1 and S.shape[0] == d and d > 0:
             S = S.reshape(1, d)
         if S.ndim != 2 or S.shape[1] != d:
             raise ValueError(f"states must have shape (n, {d}), got {S.shape}")
+        S, _ = self._as_input("states", S, d, allow_1d_vector=False) if d > 0 else (
+            np.zeros((S.shape[0], 0), self._dtype), False)
+        threads = _int("threads", threads, 0)
         n = S.shape[0]
-        X = np.zeros((n, n_actions, self._layers[0]), dtype=self._dtype)
-        X[:, :, :d] = S[:, None, :]
-        X[:, np.arange(n_actions), d + np.arange(n_actions)] = 1
-        return self.forward(X.reshape(n * n_actions, -1), threads=threads).reshape(n, n_actions)
+        Q = np.empty((n, n_actions), dtype=self._dtype)
+        if n:
+            ct = self._ctype()
+            src = self._ptr(S, ct) if d > 0 else self._ffi.NULL
+            with self._lock:
+                rc = self._lib.rp_q_values(self._net, src, n, n_actions, self._ptr(Q, ct), threads)
+            self._check(rc, "q_values failed")
+        return Q
 
     def gradient(self, X, Y, threads: int = 0) -> tuple[np.ndarray, float]:
         """(dE/dw as float64 in the flat layout, E) at the current weights; E as in train()."""
@@ -421,5 +428,12 @@ class MLP:
             data = f.read()
         return cls.from_bytes(data, _backend_=_backend_)
 
+    def __reduce__(self):  # pickle / multiprocessing: through the binary format
+        return (_from_bytes, (self.to_bytes(),))
+
     def copy(self) -> "MLP":
         return MLP.from_bytes(self.to_bytes(), _backend_=(self._ffi, self._lib))
+
+
+def _from_bytes(data: bytes) -> MLP:
+    return MLP.from_bytes(data)

@@ -366,6 +366,32 @@ static int SFX(to_tile)(const REAL *X, size_t n, int d, size_t r0, REAL *tile)
     return ok;
 }
 
+/* Rows [r0, r0 + T) of the virtual (n_states * n_actions) x (d + n_actions)
+ * input whose row i * n_actions + a is [S[i], one_hot(a)]. */
+static int SFX(q_tile)(const REAL *S, size_t n_rows, int d, int n_actions, size_t r0, REAL *tile)
+{
+    size_t rows = n_rows - r0 < (size_t)T ? n_rows - r0 : (size_t)T;
+    int ok = 1;
+    for (int i = 0; i < d; i++) {
+        REAL *dst = tile + (size_t)i * T;
+        for (size_t b = 0; b < rows; b++) {
+            REAL v = S[((r0 + b) / (size_t)n_actions) * (size_t)d + i];
+            ok &= (v - v == 0);
+            dst[b] = v;
+        }
+        for (size_t b = rows; b < (size_t)T; b++)
+            dst[b] = 0;
+    }
+    for (int a = 0; a < n_actions; a++) {
+        REAL *dst = tile + (size_t)(d + a) * T;
+        for (size_t b = 0; b < rows; b++)
+            dst[b] = ((r0 + b) % (size_t)n_actions == (size_t)a) ? (REAL)1 : (REAL)0;
+        for (size_t b = rows; b < (size_t)T; b++)
+            dst[b] = 0;
+    }
+    return ok;
+}
+
 static void SFX(from_tile)(const REAL *tile, size_t n, int d, size_t r0, REAL *Y)
 {
     size_t rows = n - r0 < (size_t)T ? n - r0 : (size_t)T;

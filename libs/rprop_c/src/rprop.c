@@ -425,6 +425,7 @@ typedef struct {
     const void *X;
     void *Y;
     size_t n, t0, t1;
+    int q_actions; /* > 0: X is the state array of rp_q_values */
     ws_t ws;
     int ok;
 } fwd_job;
@@ -437,14 +438,16 @@ static void fwd_range(fwd_job *j)
     if (net->dtype == RP_FLOAT32) {
         const size_t T = TILE_OF(4);
         for (size_t t = j->t0; t < j->t1; t++) {
-            j->ok &= to_tile_f32(j->X, j->n, n_in, t * T, j->ws.tile_in);
+            j->ok &= j->q_actions ? q_tile_f32(j->X, j->n, n_in - j->q_actions, j->q_actions, t * T, j->ws.tile_in)
+                                  : to_tile_f32(j->X, j->n, n_in, t * T, j->ws.tile_in);
             tile_forward_f32(net, net->w, j->ws.tile_in, (float *const *)j->ws.act);
             from_tile_f32(j->ws.act[L], j->n, n_out, t * T, j->Y);
         }
     } else {
         const size_t T = TILE_OF(8);
         for (size_t t = j->t0; t < j->t1; t++) {
-            j->ok &= to_tile_f64(j->X, j->n, n_in, t * T, j->ws.tile_in);
+            j->ok &= j->q_actions ? q_tile_f64(j->X, j->n, n_in - j->q_actions, j->q_actions, t * T, j->ws.tile_in)
+                                  : to_tile_f64(j->X, j->n, n_in, t * T, j->ws.tile_in);
             tile_forward_f64(net, net->w, j->ws.tile_in, (double *const *)j->ws.act);
             from_tile_f64(j->ws.act[L], j->n, n_out, t * T, j->Y);
         }
@@ -458,7 +461,25 @@ static void *fwd_thread(void *arg)
     return NULL;
 }
 
+static int forward_rows(const rp_net *net, const void *X, size_t n, void *Y, int threads, int q_actions);
+
 int rp_forward(const rp_net *net, const void *X, size_t n, void *Y, int threads)
+{
+    return forward_rows(net, X, n, Y, threads, 0);
+}
+
+int rp_q_values(const rp_net *net, const void *S, size_t n_states, int n_actions, void *Q, int threads)
+{
+    if (!net || n_actions < 1 || n_actions > net->sizes[0] || net->sizes[net->n_layers - 1] != 1)
+        return RP_EINVAL;
+    if (n_states > ((size_t)1 << 48) / (size_t)n_actions)
+        return RP_EINVAL;
+    if (n_states > 0 && net->sizes[0] == n_actions && !S)
+        S = Q; /* no state features: S is never read */
+    return forward_rows(net, S, n_states * (size_t)n_actions, Q, threads, n_actions);
+}
+
+static int forward_rows(const rp_net *net, const void *X, size_t n, void *Y, int threads, int q_actions)
 {
     if (!net || threads < 0)
         return RP_EINVAL;
@@ -475,7 +496,7 @@ int rp_forward(const rp_net *net, const void *X, size_t n, void *Y, int threads)
     pthread_t tids[RP_MAX_THREADS];
     int started = 0, rc = RP_OK;
     for (int k = 0; k < nt; k++) {
-        jobs[k] = (fwd_job){.net = net, .X = X, .Y = Y, .n = n,
+        jobs[k] = (fwd_job){.net = net, .X = X, .Y = Y, .n = n, .q_actions = q_actions,
                             .t0 = n_tiles * k / nt, .t1 = n_tiles * (k + 1) / nt};
         if (ws_alloc(net, &jobs[k].ws, 0) != RP_OK) {
             for (int q = 0; q < k; q++)

@@ -230,6 +230,32 @@ static void test_threads_and_dtypes(void)
     free(Yf);
 }
 
+static void test_q_values(void)
+{
+    int sizes[] = {5, 20, 20, 1};
+    rp_activation acts[] = {RP_SIGMOID, RP_SIGMOID, RP_LINEAR};
+    for (int dt = 0; dt < 2; dt++) {
+        rp_net *net = make(4, sizes, acts, dt ? RP_FLOAT64 : RP_FLOAT32, 3);
+        size_t ns = 777, es = dt ? 8 : 4;
+        char *S = malloc(ns * 2 * es), *X = malloc(ns * 3 * 5 * es), *Q = malloc(ns * 3 * es), *Y = malloc(ns * 3 * es);
+        for (size_t i = 0; i < ns; i++)
+            for (int a = 0; a < 3; a++)
+                for (int c = 0; c < 5; c++) {
+                    double v = c < 2 ? (i * 0.37 + c * 0.11) - (double)(long)(i * 0.37 + c * 0.11) : (c - 2 == a);
+                    if (c < 2 && a == 0) {
+                        if (dt) ((double *)S)[i * 2 + c] = v; else ((float *)S)[i * 2 + c] = (float)v;
+                    }
+                    if (dt) ((double *)X)[(i * 3 + a) * 5 + c] = v; else ((float *)X)[(i * 3 + a) * 5 + c] = (float)v;
+                }
+        CHECK(rp_q_values(net, S, ns, 3, Q, 0) == RP_OK, "q_values");
+        CHECK(rp_forward(net, X, ns * 3, Y, 0) == RP_OK, "forward");
+        CHECK(memcmp(Q, Y, ns * 3 * es) == 0, "q_values == forward on one-hot rows");
+        CHECK(rp_q_values(net, S, ns, 6, Q, 0) == RP_EINVAL, "too many actions");
+        free(S); free(X); free(Q); free(Y);
+        rp_free(net);
+    }
+}
+
 static void test_serialize(void)
 {
     int sizes[] = {3, 6, 2};
@@ -320,6 +346,7 @@ int main(void)
     test_xor();
     test_threads_and_dtypes();
     test_serialize();
+    test_q_values();
     test_divergence();
     test_target_and_history();
     printf("%s\n", rp_build_info());
