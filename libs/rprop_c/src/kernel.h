@@ -416,11 +416,20 @@ static void SFX(shard)(const rp_net *net, const REAL *w, const REAL *Xt, const R
         SFX(tile_train)(net, w, Xt + t * (size_t)n_in * T, Yt + t * (size_t)n_out * T, valid, act, d0,
                         d1, Gv, &e);
     }
+    /* lanes summed in a fixed order, four independent chains (VL is a multiple of 2) */
     for (size_t k = 0; k < nw; k++) {
-        double s = 0;
-        for (int q = 0; q < VL; q++)
-            s += (double)Gv[k * VL + q];
-        grad[k] = s;
+        const REAL *g = Gv + k * VL;
+        double s0 = 0, s1 = 0, s2 = 0, s3 = 0;
+        int q = 0;
+        for (; q + 4 <= VL; q += 4) {
+            s0 += (double)g[q];
+            s1 += (double)g[q + 1];
+            s2 += (double)g[q + 2];
+            s3 += (double)g[q + 3];
+        }
+        for (; q < VL; q++)
+            s0 += (double)g[q];
+        grad[k] = (s0 + s1) + (s2 + s3);
     }
     double s = 0;
     for (int q = 0; q < VL; q++)

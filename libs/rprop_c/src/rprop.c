@@ -59,7 +59,7 @@ static void fp_leave(fpmode_t old) { (void)old; }
 #define RP_MAX_WIDTH 65536
 #define RP_MAX_WEIGHTS ((size_t)1 << 30)
 #define RP_MAX_THREADS 64
-#define RP_MAX_SHARDS 16
+#define RP_MAX_SHARDS 8
 #define RP_AUTO_MT_MIN 8192 /* samples: below this one thread is faster */
 #define RP_ALIGN 64
 
