@@ -98,6 +98,9 @@ class LearnerConfig:
     q_clip: bool = False
     # Riedmiller's hint-to-goal heuristic: this many artificial states inside S+, every action target goal_cost.
     hint_to_goal: int = 0
+    # NFQ iterations per training cycle (one cycle after each episode); the thesis does one. Each iteration
+    # propagates costs one step further back from the goal.
+    iterations: int = 1
     seed: int = 0
     train: bool = True  # False: store samples but never train (tests' control arm)
 

@@ -94,7 +94,19 @@ def make_patterns(samples: Samples, q_next: np.ndarray, task: TaskConfig, cfg: L
 
 
 def train_cycle(samples: Samples, current: QNetwork | None, cfg: LearnerConfig, task: Task, cycle: int) -> tuple[QNetwork, dict]:
-    """One NFQ cycle on all samples; returns the new Q-network and its statistics."""
+    """One training cycle on all samples: ``cfg.iterations`` NFQ iterations (patterns regenerated with the
+    network of the previous iteration each time); returns the new Q-network and its statistics."""
+    version = current.version if current is not None else 0
+    n = max(1, cfg.iterations)
+    for i in range(n):
+        current, stats = _iteration(samples, current, cfg, task, cycle * n + i)
+    current.version = version + 1
+    stats["iterations"] = n
+    return current, stats
+
+
+def _iteration(samples: Samples, current: QNetwork | None, cfg: LearnerConfig, task: Task, k: int) -> tuple[QNetwork, dict]:
+    """One NFQ iteration (the k-th of the run): patterns from ``current``, a network trained on them."""
     scale = cfg.output_scale
     # 1. Targets from the current network (a fresh random one before the first cycle).
     if current is None:
@@ -105,8 +117,8 @@ def train_cycle(samples: Samples, current: QNetwork | None, cfg: LearnerConfig, 
     if cfg.output == "sigmoid" or cfg.output == "scaled_sigmoid":
         y_net = np.clip(y_net, 0.0, 1.0)  # what a sigmoid output can represent
     # 2. The network to train: fresh each cycle (Riedmiller) or warm-started (the thesis).
-    if cfg.reinit_each_cycle or cycle == 0:
-        net = new_network(cfg, task.n_actions, cfg.seed + cycle)
+    if cfg.reinit_each_cycle or k == 0:
+        net = new_network(cfg, task.n_actions, cfg.seed + k)
     else:
         net = current.net.copy()  # the current network keeps answering policy queries meanwhile
     # 3. Full-batch RPROP in C.
