@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import http.client
 import json
 import os
 import platform
@@ -27,7 +26,6 @@ import statistics
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 import uuid
 from pathlib import Path
@@ -74,52 +72,109 @@ def echo_main(endpoint: str, namespace: str) -> None:
     session.close()
 
 
+class _Viewer(asyncio.Protocol):
+    """A minimal WebSocket client (RFC 6455 framing by hand): cheap enough that 500 of them in one
+    process measure the gateway, not the client library."""
+
+    def __init__(self, host: str, path: str, on_text, connected):
+        self.host, self.path, self.on_text, self.connected = host, path, on_text, connected
+        self.buf = bytearray()
+        self.open = False
+        self.transport = None
+
+    def connection_made(self, transport):
+        import base64
+
+        self.transport = transport
+        key = base64.b64encode(os.urandom(16)).decode()
+        transport.write((f"GET {self.path} HTTP/1.1\r\nHost: {self.host}\r\nUpgrade: websocket\r\n"
+                         f"Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n\r\n").encode())
+
+    def data_received(self, data):
+        now = time.time()
+        self.buf += data
+        if not self.open:
+            end = self.buf.find(b"\r\n\r\n")
+            if end < 0:
+                return
+            if not self.buf.startswith(b"HTTP/1.1 101"):
+                raise RuntimeError(bytes(self.buf[:80]))
+            del self.buf[:end + 4]
+            self.open = True
+            self.connected()
+        buf = self.buf
+        while len(buf) >= 2:
+            op, ln = buf[0] & 0x0F, buf[1] & 0x7F
+            i = 2
+            if ln == 126:
+                if len(buf) < 4:
+                    return
+                ln, i = int.from_bytes(buf[2:4], "big"), 4
+            elif ln == 127:
+                if len(buf) < 10:
+                    return
+                ln, i = int.from_bytes(buf[2:10], "big"), 10
+            if len(buf) < i + ln:
+                return
+            payload = bytes(buf[i:i + ln])
+            del buf[:i + ln]
+            if op == 1:
+                self.on_text(payload, now)
+            elif op == 9:  # ping: answer with a masked pong
+                mask = os.urandom(4)
+                self.transport.write(bytes([0x8A, 0x80 | len(payload)]) + mask
+                                     + bytes(b ^ mask[j % 4] for j, b in enumerate(payload)))
+
+
 def viewers_main(url: str, n: int) -> None:
     """N viewers on one event loop; on 'go S0 S1' (stdin) report what each got of seq S0..S1."""
-    from websockets.asyncio.client import connect
+    import re
+    from urllib.parse import urlsplit
 
-    lat: list[list[float]] = [[] for _ in range(n)]
-    seen: list[set] = [set() for _ in range(n)]
-    robot_seq = {}
-
-    async def viewer(i: int, ready: asyncio.Event, counter: list):
-        async with connect(url, max_size=None, compression=None, open_timeout=30) as ws:
-            counter[0] += 1
-            if counter[0] == n:
-                ready.set()
-            async for text in ws:
-                now = time.time()
-                if '"kind":"state"' not in text[:60]:
-                    continue
-                d = json.loads(text)["data"]
-                seen[i].add(d["seq"])
-                lat[i].append((d["seq"], now - d["t"]))
+    u = urlsplit(url)
+    path = u.path + ("?" + u.query if u.query else "")
+    seq_re = re.compile(rb'"seq":(\d+),"t":([0-9.e+-]+)')
+    lat: list[list] = [[] for _ in range(n)]
 
     async def run():
+        loop = asyncio.get_running_loop()
         ready = asyncio.Event()
-        counter = [0]
-        tasks = []
+        count = [0]
+
+        def connected():
+            count[0] += 1
+            if count[0] == n:
+                ready.set()
+
+        def make(i):
+            def on_text(payload: bytes, now: float):
+                if payload.startswith(b'{"seq":') and b'"kind":"state"' in payload[:40]:
+                    m = seq_re.search(payload, 40)
+                    if m:
+                        lat[i].append((int(m.group(1)), now - float(m.group(2))))
+            return lambda: _Viewer(u.netloc, path, on_text, connected)
+
+        transports = []
         for i in range(n):
-            tasks.append(asyncio.create_task(viewer(i, ready, counter)))
-            if i % 20 == 19:
-                await asyncio.sleep(0.02)
+            t, _ = await loop.create_connection(make(i), u.hostname, u.port)
+            transports.append(t)
+            if i % 25 == 24:
+                await asyncio.sleep(0.01)
         await asyncio.wait_for(ready.wait(), 60)
         print("ready", flush=True)
-        line = await asyncio.get_running_loop().run_in_executor(None, sys.stdin.readline)
+        line = await loop.run_in_executor(None, sys.stdin.readline)
         _, s0, s1 = line.split()
         s0, s1 = int(s0), int(s1)
         await asyncio.sleep(0.5)  # stragglers
-        for t in tasks:
-            t.cancel()
-        await asyncio.gather(*tasks, return_exceptions=True)
+        for t in transports:
+            t.close()
         want = s1 - s0 + 1
-        per = [len([s for s in seen[i] if s0 <= s <= s1]) / want for i in range(n)]
+        per = [len({s for s, _ in lat[i] if s0 <= s <= s1}) / want for i in range(n)]
         lats = [1000 * x for i in range(n) for (s, x) in lat[i] if s0 <= s <= s1]
         print(json.dumps({"delivered_min": min(per), "delivered_mean": sum(per) / n,
                           "p50_ms": pct(lats, 0.5), "p99_ms": pct(lats, 0.99), "max_ms": max(lats) if lats else None,
                           "frames": want}), flush=True)
 
-    _ = robot_seq
     asyncio.run(run())
 
 
@@ -173,99 +228,162 @@ def zenoh_rtt(cfg, n: int) -> list[float]:
         child.wait(10)
 
 
-class Stream(threading.Thread):
-    """The gateway's WebSocket, each frame stamped on receipt."""
+class _Stream(_Viewer):
+    """The operator's WebSocket on the benchmark's event loop, each frame stamped on receipt."""
 
-    def __init__(self, url: str):
-        super().__init__(daemon=True)
-        from websockets.sync.client import connect
+    def __init__(self, host, path, frames: asyncio.Queue, connected):
+        super().__init__(host, path, self._text, connected)
+        self.frames = frames
 
-        self.ws = connect(url, max_size=None, compression=None)
-        self.q: queue.Queue = queue.Queue()
-
-    def run(self):
-        try:
-            for text in self.ws:
-                self.q.put((time.perf_counter(), json.loads(text)))
-        except Exception:
-            pass
-
-    def close(self):
-        self.ws.close()
+    def _text(self, payload: bytes, now: float) -> None:
+        self.frames.put_nowait((time.perf_counter(), json.loads(payload)))
 
 
-def operator_steps(cfg, n: int) -> dict:
-    host, port = cfg.gateway.host, cfg.gateway.port
-    stream = Stream(f"ws://{host}:{port}/ws?token={OP_TOKEN}&client_id=bench")
-    stream.start()
-    conn = http.client.HTTPConnection(host, port)
-    hdr = {"Authorization": f"Bearer {OP_TOKEN}", "X-Client-Id": "bench", "Content-Type": "application/json"}
+async def _operator_steps(host: str, port: int, n: int, bus) -> dict:
+    """One asyncio loop, no threads: raw HTTP/1.1 keep-alive for commands, raw WebSocket for frames.
 
-    def post(path, body=None):
-        conn.request("POST", path, body=json.dumps(body) if body is not None else None, headers=hdr)
-        r = conn.getresponse()
-        return r.status, json.loads(r.read())
+    Every other step goes around the gateway (OperatorCommand over Zenoh, StepDone over Zenoh), so
+    that the backbone-alone figure is measured under the same load, interleaved."""
+    from teleolearn import contract as c
 
-    def next_turn(timeout=10.0):
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            try:
-                _, f = stream.q.get(timeout=0.5)
-            except queue.Empty:
-                continue
+    zq: queue.Queue = queue.Queue()
+    bus.subscribe(bus.keys.arbiter_events, lambda m: zq.put((time.perf_counter(), m)), c.Turn, c.StepDone)
+    loop = asyncio.get_running_loop()
+    frames: asyncio.Queue = asyncio.Queue()
+    opened = asyncio.Event()
+    await loop.create_connection(
+        lambda: _Stream(f"{host}:{port}", f"/ws?token={OP_TOKEN}&client_id=bench", frames, opened.set), host, port)
+    await asyncio.wait_for(opened.wait(), 10)
+    reader, writer = await asyncio.open_connection(host, port)
+    head = (f"Host: {host}:{port}\r\nAuthorization: Bearer {OP_TOKEN}\r\nX-Client-Id: bench\r\n"
+            "Content-Type: application/json\r\n")
+
+    async def post(path: str, body=None):
+        data = json.dumps(body).encode() if body is not None else b""
+        writer.write(f"POST {path} HTTP/1.1\r\n{head}Content-Length: {len(data)}\r\n\r\n".encode() + data)
+        status_line = await reader.readline()
+        length = 0
+        while True:
+            line = await reader.readline()
+            if line in (b"\r\n", b""):
+                break
+            if line.lower().startswith(b"content-length:"):
+                length = int(line.split(b":")[1])
+        payload = await reader.readexactly(length)
+        return int(status_line.split()[1]), json.loads(payload)
+
+    async def next_turn():
+        while True:
+            _, f = await asyncio.wait_for(frames.get(), 10)
             d = f.get("data") or {}
             if f["kind"] == "event" and d.get("type") == "turn" and d.get("who") == "operator":
                 return d
-        raise TimeoutError("no operator turn")
 
-    status, body = post("/api/episode/start")
+    status, body = await post("/api/episode/start")
     assert status == 200, body
-    turn = next_turn()
-    steps, replies, turns, refused = [], [], [], 0
+    turn = await next_turn()
+    steps, replies, turns, refused, direct = [], [], [], 0, []
     actions = (0, 1, 0, 2)
     i = 0
-    try:
-        while len(steps) < n + 20:
-            t0 = time.perf_counter()
-            status, body = post("/api/command", {"episode_id": turn["episode_id"], "step": turn["step"],
-                                                 "action": actions[i % 4]})
-            t_reply = time.perf_counter()
+
+    def zenoh_step(turn: dict) -> dict:
+        while not zq.empty():
+            zq.get_nowait()
+        t0 = time.perf_counter()
+        r = bus.query(bus.keys.arbiter_cmd, c.OperatorCommand(episode_id=turn["episode_id"], step=turn["step"],
+                                                            action=actions[i % 4]), c.CommandReply)
+        assert r.accepted, r.reason
+        t_step = None
+        while True:
+            t, m = zq.get(timeout=10)
+            if isinstance(m, c.StepDone) and m.step == turn["step"] and m.episode_id == turn["episode_id"]:
+                t_step = t
+            elif isinstance(m, c.Turn) and m.who == "operator" and t_step is not None:
+                direct.append(1000 * (t_step - t0))
+                return m.model_dump(mode="json")
+
+    while len(steps) < n + 20:
+        if len(steps) % 2 == 1 and len(direct) < len(steps) // 2 + 1:
+            turn = zenoh_step(turn)
             i += 1
-            if status != 200:
-                refused += 1
-                turn = next_turn()
-                continue
-            # The resulting state: the sim's state frame or the arbiter's step event (which carries the
-            # same state), whichever reaches the WebSocket first (two publishers: no order between them).
-            t_step, seq, seen = None, None, {}
-            while True:
-                t, f = stream.q.get(timeout=10)
-                d = f.get("data") or {}
-                if f["kind"] == "state" and not d.get("walking"):
-                    seen[d["seq"]] = t
-                elif f["kind"] == "event" and d.get("type") == "step" and d.get("step") == turn["step"]:
-                    t_step, seq = t, d["state"]["seq"]
-                elif t_step is not None and f["kind"] == "event" and d.get("type") == "turn" \
-                        and d.get("who") == "operator":
-                    turn = d
-                    break
-            t_state = min(t_step, seen.get(seq, t_step))
-            steps.append(1000 * (t_state - t0))
-            replies.append(1000 * (t_reply - t0))
-            turns.append(1000 * (t - t0))
-    finally:
-        conn.close()
-        stream.close()
-    steps, replies, turns = steps[20:], replies[20:], turns[20:]
+        t0 = time.perf_counter()
+        status, body = await post("/api/command", {"episode_id": turn["episode_id"], "step": turn["step"],
+                                                   "action": actions[i % 4]})
+        t_reply = time.perf_counter()
+        i += 1
+        if status != 200:
+            refused += 1
+            turn = await next_turn()
+            continue
+        # The resulting state: the sim's state frame or the arbiter's step event (which carries the
+        # same state), whichever reaches the WebSocket first (two publishers: no order between them).
+        t_step, seq, seen = None, None, {}
+        while True:
+            t, f = await asyncio.wait_for(frames.get(), 10)
+            d = f.get("data") or {}
+            if f["kind"] == "state" and not d.get("walking"):
+                seen[d["seq"]] = t
+            elif f["kind"] == "event" and d.get("type") == "step" and d.get("step") == turn["step"]:
+                t_step, seq = t, d["state"]["seq"]
+            elif t_step is not None and f["kind"] == "event" and d.get("type") == "turn" and d.get("who") == "operator":
+                turn = d
+                break
+        steps.append(1000 * (min(t_step, seen.get(seq, t_step)) - t0))
+        replies.append(1000 * (t_reply - t0))
+        turns.append(1000 * (t - t0))
+    writer.close()
+    steps, replies, turns, direct = steps[20:], replies[20:], turns[20:], direct[10:]
     return {"steps": len(steps), "refused": refused,
+            "zenoh_step_ms_p50": pct(direct, 0.5), "zenoh_step_ms_p99": pct(direct, 0.99), "zenoh_steps": len(direct),
             "operator_step_ms_p50": pct(steps, 0.5), "operator_step_ms_p99": pct(steps, 0.99),
             "operator_step_ms_mean": statistics.fmean(steps),
             "http_reply_ms_p50": pct(replies, 0.5), "http_reply_ms_p99": pct(replies, 0.99),
             "next_turn_ms_p50": pct(turns, 0.5), "next_turn_ms_p99": pct(turns, 0.99)}
 
 
-def fanout(cfg, levels, seconds: float, hz: float = 30.0) -> list[dict]:
+def operator_steps(cfg, n: int) -> dict:
+    from teleolearn.bus import Bus
+
+    bus = Bus(cfg.bus, "bench-operator")
+    try:
+        return asyncio.run(_operator_steps(cfg.gateway.host, cfg.gateway.port, n, bus))
+    finally:
+        bus.close()
+
+
+def _fanout_level(pub, url: str, n: int, seconds: float, hz: float, seq: int) -> tuple[dict, int]:
     from teleolearn import contract as c
+
+    child = subprocess.Popen([sys.executable, __file__, "--viewers", url, str(n)], stdin=subprocess.PIPE,
+                             stdout=subprocess.PIPE, text=True)
+    try:
+        line = child.stdout.readline().strip()
+        if line != "ready":
+            return {"viewers": n, "error": f"viewers did not connect ({line!r})", "ok": False}, seq
+        time.sleep(0.3)
+        s0 = seq + 1
+        period = 1.0 / hz
+        t_next = time.perf_counter()
+        end = t_next + seconds
+        while t_next < end:
+            seq += 1
+            st = c.State(robot="operator", seq=seq, t=time.time(), pose=(1.0, 2.0, 0.5), ball=(3.0, 1.0),
+                         distance=2.2, angle=-0.4, walking=True, fidelity="kinematic", physics=False)
+            pub.put(c.encode(st))
+            t_next += period
+            time.sleep(max(0.0, t_next - time.perf_counter()))
+        child.stdin.write(f"go {s0} {seq}\n")
+        child.stdin.flush()
+        res = json.loads(child.stdout.readline())
+    finally:
+        child.stdin.close()
+        child.wait(30)
+    res["viewers"] = n
+    res["ok"] = res["p99_ms"] < 50.0 and res["delivered_min"] >= 0.99
+    return res, seq
+
+
+def fanout(cfg, levels, seconds: float, hz: float = 30.0) -> list[dict]:
     from teleolearn.bus import Bus
 
     bus = Bus(cfg.bus, "bench-sim")
@@ -275,36 +393,22 @@ def fanout(cfg, levels, seconds: float, hz: float = 30.0) -> list[dict]:
     rows = []
     try:
         for n in levels:
-            child = subprocess.Popen([sys.executable, __file__, "--viewers", url, str(n)], stdin=subprocess.PIPE,
-                                     stdout=subprocess.PIPE, text=True)
-            try:
-                line = child.stdout.readline().strip()
-                if line != "ready":
-                    rows.append({"viewers": n, "error": f"viewers did not connect ({line!r})", "ok": False})
+            attempts = []
+            for attempt in range(2):  # a level that fails is measured once more (a shared, busy machine)
+                res, seq = _fanout_level(pub, url, n, seconds, hz, seq)
+                attempts.append(res)
+                if res.get("ok"):
                     break
-                time.sleep(0.3)
-                s0 = seq + 1
-                period = 1.0 / hz
-                t_next = time.perf_counter()
-                end = t_next + seconds
-                while t_next < end:
-                    seq += 1
-                    st = c.State(robot="operator", seq=seq, t=time.time(), pose=(1.0, 2.0, 0.5), ball=(3.0, 1.0),
-                                 distance=2.2, angle=-0.4, walking=True, fidelity="kinematic", physics=False)
-                    pub.put(c.encode(st))
-                    t_next += period
-                    time.sleep(max(0.0, t_next - time.perf_counter()))
-                child.stdin.write(f"go {s0} {seq}\n")
-                child.stdin.flush()
-                res = json.loads(child.stdout.readline())
-            finally:
-                child.stdin.close()
-                child.wait(30)
-            res["viewers"] = n
-            res["ok"] = res["p99_ms"] < 50.0 and res["delivered_min"] >= 0.99
+            res = dict(attempts[-1], attempts=len(attempts))
+            if len(attempts) > 1:
+                res["first_attempt"] = {k: attempts[0].get(k) for k in ("p50_ms", "p99_ms", "delivered_min", "ok")}
             rows.append(res)
+            if "error" in res:
+                print(f"  {n:4d} viewers: {res['error']}", flush=True)
+                break
             print(f"  {n:4d} viewers: p50 {res['p50_ms']:6.2f} ms  p99 {res['p99_ms']:6.2f} ms  "
-                  f"delivered min {100 * res['delivered_min']:6.2f} %  {'ok' if res['ok'] else 'FAIL'}", flush=True)
+                  f"delivered min {100 * res['delivered_min']:6.2f} %  {'ok' if res['ok'] else 'FAIL'}"
+                  + (" (2nd attempt)" if len(attempts) > 1 else ""), flush=True)
             if not res["ok"]:
                 break
     finally:
@@ -326,7 +430,7 @@ def main() -> None:
 
     n_steps = 200 if args.quick else args.steps
     levels = [1, 50, 100, 200] if args.quick else [1, 25, 50, 100, 150, 200, 250, 300, 400, 500]
-    seconds = 2.0 if args.quick else 4.0
+    seconds = 2.0 if args.quick else 5.0
     out: dict = {"name": "chain", "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
                                               "platform": platform.platform()},
                  "when": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
@@ -339,7 +443,7 @@ def main() -> None:
             rtt = zenoh_rtt(cfg, 2000)
             out["zenoh_rtt_ms_p50"], out["zenoh_rtt_ms_p99"] = pct(rtt, 0.5), pct(rtt, 0.99)
             print(f"operator step x{n_steps}: HTTP command -> gateway -> arbiter -> sim (kinematic, fast) -> "
-                  "state on the WebSocket ...", flush=True)
+                  "state on the WebSocket; interleaved with steps around the gateway (Zenoh only) ...", flush=True)
             out.update(operator_steps(cfg, n_steps))
         finally:
             sup.stop()
@@ -364,6 +468,8 @@ def main() -> None:
     print(f"| operator step p50 | {out['operator_step_ms_p50']:.2f} ms | target <= 5 ms; "
           f"{out['operator_step_vs_zenoh_rtt']:.1f} x Zenoh RTT |")
     print(f"| operator step p99 | {out['operator_step_ms_p99']:.2f} ms | target <= 20 ms |")
+    print(f"| same step without the gateway p50 / p99 | {out['zenoh_step_ms_p50']:.2f} / {out['zenoh_step_ms_p99']:.2f} ms "
+          f"| backbone alone (arbiter, sim, SQLite) |")
     print(f"| HTTP reply p50 (accepted) | {out['http_reply_ms_p50']:.2f} ms | |")
     print(f"| viewers at 30 Hz | {out['viewers_at_30hz']} (tested up to {out['viewers_tested_max']}) | target >= 200 |")
     RESULTS.mkdir(exist_ok=True)

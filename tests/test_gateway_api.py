@@ -424,3 +424,17 @@ def test_arbiter_gone_503():
             assert time.monotonic() - t0 < 8
     finally:
         router.close()
+
+
+# ---- LAN mode ----------------------------------------------------------------------
+
+def test_lan_address_and_qr():
+    import ipaddress
+
+    from teleolearn.gateway.lan import lan_address, qr_text
+
+    addr = lan_address()
+    ipaddress.IPv4Address(addr)  # an address, loopback only when there is no route at all
+    art = qr_text(f"http://{addr}:8000/?token=abc").splitlines()
+    assert len(art) >= 12 and len({len(line) for line in art}) == 1  # a square of half-block rows
+    assert set("".join(art)) <= set(" █▀▄")

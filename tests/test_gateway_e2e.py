@@ -106,3 +106,41 @@ def test_gateway_restart_resumes_the_http_operator(tmp_path):
             assert transport.reconnects >= 1
         finally:
             transport.close()
+
+
+def test_gateway_process_generates_tokens_prints_urls_and_stops_cleanly(tmp_path):
+    """`python -m teleolearn.gateway.service` alone: empty tokens are generated and printed; SIGTERM stops it."""
+    import json
+    import re
+    import signal
+    import subprocess
+    import sys
+
+    from teleolearn.bus import open_router
+
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    router = open_router([ep])
+    port = free_port()
+    cfg = tmp_path / "gw.json"
+    cfg.write_text(json.dumps({"bus": {"namespace": "gwproc" + str(port), "connect": [ep]},
+                               "gateway": {"port": port}}))
+    proc = subprocess.Popen([sys.executable, "-m", "teleolearn.gateway.service", "--config", str(cfg)],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        lines = [proc.stdout.readline() for _ in range(4)]
+        text = "".join(lines)
+        op = re.search(r"operator: http://127\.0\.0\.1:%d/\?token=(\S+)" % port, text)
+        view = re.search(r"viewer: +http://127\.0\.0\.1:%d/\?token=(\S+)" % port, text)
+        assert op and view and op.group(1) != view.group(1), text
+        base = f"http://127.0.0.1:{port}"
+        wait_for_gateway(base)
+        assert httpx.get(f"{base}/api/info", params={"token": op.group(1)}).json()["role"] == "operator"
+        assert httpx.get(f"{base}/api/info", params={"token": view.group(1)}).json()["role"] == "viewer"
+        assert httpx.get(f"{base}/api/info").status_code == 401
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(10) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        router.close()

@@ -9,8 +9,10 @@ URLs printed (the supervisor sets them and prints the URLs itself).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import secrets
+import signal
 import sys
 
 import uvicorn
@@ -33,6 +35,9 @@ def main(argv=None) -> None:
         p.add_argument("--lan", action="store_true", help="bind to this machine's LAN address and print a QR code")
 
     cfg, args = parse("gateway", argv, extra)
+    # Zenoh delivers on its own threads; a short GIL switch interval keeps a reply or a frame
+    # from waiting up to 5 ms (the default) for the event loop thread to let go.
+    sys.setswitchinterval(0.0002)
     logging.basicConfig(level=args.log_level.upper(), stream=sys.stderr,
                         format="%(asctime)s gateway %(levelname)s %(name)s: %(message)s")
     g = cfg.gateway
@@ -48,11 +53,30 @@ def main(argv=None) -> None:
               f"  viewer:   {u['viewer']}   (watch only)\n  API docs: {u['docs']}", flush=True)
         if args.lan:
             print_qr(u["operator"])
-    server = uvicorn.Server(uvicorn.Config(
+    server = _Server(uvicorn.Config(
         app, host=g.host, port=g.port, log_level="warning", ws_per_message_deflate=False,
         timeout_graceful_shutdown=3, lifespan="on"))
-    server.run()  # handles SIGINT/SIGTERM: stops serving, runs the lifespan's shutdown (closes Zenoh)
+    server.run()  # SIGINT/SIGTERM: stop serving, run the lifespan's shutdown (closes Zenoh), exit 0
     sys.exit(0 if server.started else 1)
+
+
+class _Server(uvicorn.Server):
+    """uvicorn re-raises the stopping signal after a graceful shutdown (exit status -15); a
+    service that stopped cleanly exits 0 instead. A second signal forces the exit."""
+
+    @contextlib.contextmanager
+    def capture_signals(self):
+        def handle(sig, frame):
+            if self.should_exit:
+                self.force_exit = True
+            self.should_exit = True
+
+        previous = {s: signal.signal(s, handle) for s in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            yield
+        finally:
+            for s, h in previous.items():
+                signal.signal(s, h)
 
 
 if __name__ == "__main__":
