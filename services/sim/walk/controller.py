@@ -43,7 +43,8 @@ class MoveToController:
         self.world = world
         self.engine = engine or WalkEngine(params)
         self.p = self.engine.p
-        self.substeps = max(1, round(self.p.control_dt / world.model.opt.timestep))
+        self.substeps = max(1, round(self.p.actuator_dt / world.model.opt.timestep))
+        self.interp = max(1, round(self.p.control_dt / self.p.actuator_dt))
         self.q_index = self.engine.offsets(world.actuator_joints)
         self.replanning = True
 
@@ -80,12 +81,17 @@ class MoveToController:
         replans = 0
         replanned_phase = False
         ctrl = w.data.ctrl
+        q_prev = self.targets()
+        k = self.interp
         while e.t < e.t_end:
             e.tick()
-            ctrl[:] = self.targets()
-            if on_tick is not None:
-                on_tick(w.time - t0)
-            w.step(self.substeps)
+            q_new = self.targets()
+            for j in range(1, k + 1):
+                ctrl[:] = q_prev + (q_new - q_prev) * (j / k) if k > 1 else q_new
+                if on_tick is not None:
+                    on_tick(w.time - t0)
+                w.step(self.substeps)
+            q_prev = q_new
             if e.support_side() == "both":
                 replanned_phase = False
             elif self.replanning and not replanned_phase and e.can_retarget():

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 class WalkParams:
     # timing (s); placo's DCM/LIPM pattern generator samples the plan at single_support / timesteps
     single_support: float = 0.30
-    single_support_timesteps: int = 10
+    single_support_timesteps: int = 6
     double_support_ratio: float = 0.3  # of single_support
     startend_ratio: float = 1.5  # start and end double support, in double supports
     planned_timesteps: int = 200
@@ -27,7 +27,8 @@ class WalkParams:
     max_dy: float = 0.05
     max_dtheta: float = 0.4
     # control
-    control_dt: float = 0.01  # IK and actuator targets every control_dt
+    control_dt: float = 0.02  # the IK solves every control_dt ...
+    actuator_dt: float = 0.01  # ... and the actuator targets, interpolated, change every actuator_dt
     # replanning from the measured pose: skip when the target moved less than this
     replan_min_m: float = 0.001
     replan_min_rad: float = 0.005
