@@ -126,23 +126,25 @@ static inline __attribute__((always_inline)) void
 SFX(fwd_rows)(const int J, const REAL *restrict W, const REAL *restrict b, int n_in,
               const REAL *restrict A, REAL *restrict Z, const int act)
 {
-    V acc[RP_RJ][RP_NV];
-    for (int r = 0; r < J; r++)
-        for (int v = 0; v < RP_NV; v++)
-            acc[r][v] = SPLAT(b[r]);
-    for (int i = 0; i < n_in; i++) {
-        V a[RP_NV];
-        for (int v = 0; v < RP_NV; v++)
-            a[v] = LD(A + (size_t)i * T + v * VL);
-        for (int r = 0; r < J; r++) {
-            V w = SPLAT(W[(size_t)r * n_in + i]);
-            for (int v = 0; v < RP_NV; v++)
-                acc[r][v] += w * a[v];
+    for (int c = 0; c < RP_NV; c += RP_NVC) {
+        V acc[RP_RJ][RP_NVC];
+        for (int r = 0; r < J; r++)
+            for (int v = 0; v < RP_NVC; v++)
+                acc[r][v] = SPLAT(b[r]);
+        for (int i = 0; i < n_in; i++) {
+            V a[RP_NVC];
+            for (int v = 0; v < RP_NVC; v++)
+                a[v] = LD(A + (size_t)i * T + (c + v) * VL);
+            for (int r = 0; r < J; r++) {
+                V w = SPLAT(W[(size_t)r * n_in + i]);
+                for (int v = 0; v < RP_NVC; v++)
+                    acc[r][v] += w * a[v];
+            }
         }
+        for (int r = 0; r < J; r++)
+            for (int v = 0; v < RP_NVC; v++)
+                ST(Z + (size_t)r * T + (c + v) * VL, SFX(vact)(act, acc[r][v]));
     }
-    for (int r = 0; r < J; r++)
-        for (int v = 0; v < RP_NV; v++)
-            ST(Z + (size_t)r * T + v * VL, SFX(vact)(act, acc[r][v]));
 }
 
 static inline __attribute__((always_inline)) void
@@ -183,25 +185,27 @@ SFX(bwd_rows)(const int I, const REAL *restrict W /* &W[0][i0] */, int n_in, int
               const REAL *restrict D, const REAL *restrict A_in /* rows i0.. */, REAL *restrict Din,
               const int act_in)
 {
-    V acc[RP_RJ][RP_NV];
-    for (int r = 0; r < I; r++)
-        for (int v = 0; v < RP_NV; v++)
-            acc[r][v] = SPLAT(0);
-    for (int j = 0; j < n_out; j++) {
-        V d[RP_NV];
-        for (int v = 0; v < RP_NV; v++)
-            d[v] = LD(D + (size_t)j * T + v * VL);
-        for (int r = 0; r < I; r++) {
-            V w = SPLAT(W[(size_t)j * n_in + r]);
-            for (int v = 0; v < RP_NV; v++)
-                acc[r][v] += w * d[v];
+    for (int c = 0; c < RP_NV; c += RP_NVC) {
+        V acc[RP_RJ][RP_NVC];
+        for (int r = 0; r < I; r++)
+            for (int v = 0; v < RP_NVC; v++)
+                acc[r][v] = SPLAT(0);
+        for (int j = 0; j < n_out; j++) {
+            V d[RP_NVC];
+            for (int v = 0; v < RP_NVC; v++)
+                d[v] = LD(D + (size_t)j * T + (c + v) * VL);
+            for (int r = 0; r < I; r++) {
+                V w = SPLAT(W[(size_t)j * n_in + r]);
+                for (int v = 0; v < RP_NVC; v++)
+                    acc[r][v] += w * d[v];
+            }
         }
+        for (int r = 0; r < I; r++)
+            for (int v = 0; v < RP_NVC; v++) {
+                size_t o = (size_t)r * T + (c + v) * VL;
+                ST(Din + o, act_in == RP_LINEAR ? acc[r][v] : acc[r][v] * SFX(vdact)(act_in, LD(A_in + o)));
+            }
     }
-    for (int r = 0; r < I; r++)
-        for (int v = 0; v < RP_NV; v++) {
-            size_t o = (size_t)r * T + v * VL;
-            ST(Din + o, act_in == RP_LINEAR ? acc[r][v] : acc[r][v] * SFX(vdact)(act_in, LD(A_in + o)));
-        }
 }
 
 static inline __attribute__((always_inline)) void

@@ -13,19 +13,24 @@
 #if defined(__AVX512F__)
 #include <immintrin.h>
 #define RP_VB 64
+#ifndef RP_NV
 #define RP_NV 4
+#endif
+#define RP_NVC 4
 #define RP_RJ 4
 #define RP_GJ 4
 #define RP_GI 4
 #elif defined(__AVX__)
 #define RP_VB 32
 #define RP_NV 2
+#define RP_NVC 2
 #define RP_RJ 4
 #define RP_GJ 2
 #define RP_GI 4
 #else
 #define RP_VB 16
 #define RP_NV 2
+#define RP_NVC 2
 #define RP_RJ 4
 #define RP_GJ 2
 #define RP_GI 4
