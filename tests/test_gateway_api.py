@@ -206,7 +206,7 @@ def test_one_operator_holds_control(stack):
 
 def test_seat_lease_and_streams():
     now = [1000.0]
-    seat = Seat(lease_s=10, clock=lambda: now[0])
+    seat = Seat(lease_s=10, idle_s=300, clock=lambda: now[0])
     seat.acquire("a", "A")
     with pytest.raises(SeatTaken):
         seat.acquire("b", "B")
@@ -223,6 +223,9 @@ def test_seat_lease_and_streams():
         seat.acquire("b", "B")
     now[0] += 6
     assert seat.acquire("b", "B").client_id == "b"
+    seat.stream_opened("b")
+    now[0] += 301  # an open but idle stream keeps the seat only so long
+    assert seat.acquire("a", "A").client_id == "a"
 
 
 # ---- episodes, schedule, history, health, weights, docs -------------------------

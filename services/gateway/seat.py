@@ -3,8 +3,10 @@
 A client (a browser tab, a script) names itself with a client id and a
 display name. The first operator-token client that acts takes the free
 seat; every command renews its lease. The seat frees itself when the
-holder releases it, or after ``lease_s`` without a command while the
-holder has no open WebSocket (an open stream keeps the seat).
+holder releases it, after ``lease_s`` without a command while the holder
+has no open WebSocket (an open stream keeps the seat), and in any case
+after ``idle_s`` without a command (a forgotten tab does not lock everyone
+out; the holder takes the seat back with its next command if it is free).
 """
 
 from __future__ import annotations
@@ -29,8 +31,9 @@ class SeatTaken(Exception):
 
 
 class Seat:
-    def __init__(self, lease_s: float = 30.0, clock=time.time):
+    def __init__(self, lease_s: float = 30.0, idle_s: float = 600.0, clock=time.time):
         self.lease_s = lease_s
+        self.idle_s = idle_s
         self.clock = clock
         self.holder: Holder | None = None
         self.streams: dict[str, int] = {}  # client id -> open WebSockets
@@ -41,9 +44,10 @@ class Seat:
         h = self.holder
         if h is None:
             return True
+        idle = now - h.last_seen
         if self.streams.get(h.client_id, 0) > 0:
-            return False
-        return now - h.last_seen > self.lease_s
+            return idle > self.idle_s
+        return idle > self.lease_s
 
     def acquire(self, client_id: str, name: str) -> Holder:
         """Take or renew the seat; raises SeatTaken when another client holds it."""
