@@ -106,19 +106,20 @@ def measure_peak(quick: bool) -> dict:
 
 # ---- table 1: XOR ---------------------------------------------------------------------
 
-def xor_trial(arch, algorithm, seed, budget, init="uniform", init_range=0.5, restart=0, **kw):
-    """One XOR run; restart > 0 re-initialises (next seed) every `restart` epochs while unsolved.
-    Returns (solved, epochs used, seconds)."""
+def xor_trial(arch, algorithm, seed, budget, init="uniform", init_range=0.5, restart=0, bipolar=False, **kw):
+    """One XOR run; restart > 0 re-initialises (next seed) every `restart` epochs while unsolved;
+    bipolar: inputs in {-1, 1} instead of {0, 1}. Returns (solved, epochs used, seconds)."""
+    X = 2 * XOR_X - 1 if bipolar else XOR_X
     used, attempt = 0, 0
     t0 = time.perf_counter()
     while used < budget:
         s = seed if attempt == 0 else seed + 1_000_003 * attempt
         net = MLP(arch, ["sigmoid"] * (len(arch) - 1), seed=s, init=init, init_range=init_range)
         chunk = budget - used if restart <= 0 else min(restart, budget - used)
-        res = net.train(XOR_X, XOR_Y, epochs=chunk, algorithm=algorithm, target_mse=SUCCESS_MSE, **kw)
+        res = net.train(X, XOR_Y, epochs=chunk, algorithm=algorithm, target_mse=SUCCESS_MSE, **kw)
         used += res.epochs
         if res.mse <= SUCCESS_MSE:
-            right = bool(((net.forward(XOR_X) > 0.5) == (XOR_Y > 0.5)).all())
+            right = bool(((net.forward(X) > 0.5) == (XOR_Y > 0.5)).all())
             return right, used, time.perf_counter() - t0
         attempt += 1
     return False, used, time.perf_counter() - t0
@@ -177,39 +178,51 @@ def table_xor(seeds: int, bp_budget_221: int, bp_budget_251: int) -> list[dict]:
     return rows
 
 
-def search_xor(seeds: int) -> tuple[list[dict], dict]:
+SEARCH = [  # (label, options of xor_trial)
+    ("U(+-0.5)", {}),
+    ("U(+-0.1)", dict(init_range=0.1)),
+    ("U(+-1)", dict(init_range=1.0)),
+    ("U(+-2)", dict(init_range=2.0)),
+    ("fan-in", dict(init="fan_in")),
+    ("U(+-0.5), delta_max 1", dict(delta_max=1.0)),
+    ("U(+-0.5), eta- 0.9", dict(eta_minus=0.9)),
+    ("U(+-0.5), inputs -1/+1", dict(bipolar=True)),
+    ("U(+-0.5), restart every 100", dict(restart=100)),
+    ("U(+-0.5), restart every 150", dict(restart=150)),
+    ("U(+-0.5), restart every 200", dict(restart=200)),
+    ("U(+-0.5), restart every 300", dict(restart=300)),
+    ("U(+-0.5), restart every 500", dict(restart=500)),
+]
+
+
+def search_xor(seeds: int, algorithms=("rprop+", "rprop-", "irprop+", "irprop-")) -> tuple[list[dict], dict]:
     """Which variant, initialisation or restart rule reaches the thesis's 2-2-1 figure
     (about 85 % within 1000 epochs, 150 epochs)?"""
     print(f"\nWhat reaches the thesis's 2-2-1 RPROP figure (about 85 % success within 1000 epochs, 150 epochs)? "
-          f"{seeds} seeds each")
-    print(f"{'algorithm':10} {'init':12} {'restart':>8} {'success':>8} {'mean ep':>8} {'median':>8}")
+          f"{seeds} seeds each; restart = new random weights (next seed) every k epochs while unsolved, "
+          "epochs counted over all attempts")
+    print(f"{'algorithm':10} {'setting':30} {'success':>8} {'mean ep':>8} {'median':>8}")
     rows = []
-    inits = [("uniform", 0.5), ("uniform", 1.0), ("uniform", 2.0), ("uniform", 3.0), ("fan_in", 0.0)]
-    for alg in ("rprop+", "rprop-", "irprop+", "irprop-"):
-        for init, rng in inits:
-            for restart in (0, 100, 200):
-                if restart and not (init == "uniform" and rng in (0.5, 1.0)):
-                    continue
-                st = xor_stats([2, 2, 1], alg, seeds, 1000, init=init, init_range=rng, restart=restart)
-                name = f"U(+-{rng:g})" if init == "uniform" else "fan-in"
-                row = dict(net="2-2-1", algorithm=alg, init=init, init_range=rng, restart=restart, **st)
-                rows.append(row)
-                print(f"{alg:10} {name:12} {restart or '-':>8} {fmt_pct(st['success_rate']):>8} "
-                      f"{fmt_ep(st['mean_epochs']):>8} {fmt_ep(st['median_epochs']):>8}", flush=True)
+    for alg in algorithms:
+        for label, opts in SEARCH:
+            st = xor_stats([2, 2, 1], alg, seeds, 1000, **opts)
+            row = dict(net="2-2-1", algorithm=alg, setting=label, init=opts.get("init", "uniform"),
+                       init_range=opts.get("init_range", 0.5), restart=opts.get("restart", 0),
+                       options=opts, **st)
+            rows.append(row)
+            print(f"{alg:10} {label:30} {fmt_pct(st['success_rate']):>8} "
+                  f"{fmt_ep(st['mean_epochs']):>8} {fmt_ep(st['median_epochs']):>8}", flush=True)
 
     def distance(r):  # closeness to (85 %, 150 epochs), success rate first
         return abs(r["success_rate"] - 0.85) * 10 + abs((r["mean_epochs"] or 1e4) - 150) / 150
 
     plain = [r for r in rows if r["restart"] == 0]
-    best_plain = min(plain, key=distance)
-    best_any = min(rows, key=distance)
-    return rows, dict(closest_without_restart=best_plain, closest=best_any)
+    return rows, dict(closest_without_restart=min(plain, key=distance), closest=min(rows, key=distance),
+                      best_without_restart=max(plain, key=lambda r: r["success_rate"]))
 
 
 def describe(r):
-    init = f"U(+-{r['init_range']:g})" if r["init"] == "uniform" else "fan-in"
-    rs = f", restart every {r['restart']} epochs" if r["restart"] else ", no restart"
-    return (f"{r['algorithm']}, init {init}{rs}: {100 * r['success_rate']:.1f} % success, "
+    return (f"{r['algorithm']}, {r['setting']}: {100 * r['success_rate']:.1f} % success, "
             f"mean {r['mean_epochs']:.0f} / median {r['median_epochs']:.0f} epochs")
 
 
@@ -450,7 +463,11 @@ def main() -> None:
         out["xor_search"] = rows
         out["xor_thesis_match"] = best
         print("closest to the thesis's 2-2-1 figure without restarts: " + describe(best["closest_without_restart"]))
+        print("highest success without restarts: " + describe(best["best_without_restart"]))
         print("closest overall: " + describe(best["closest"]))
+        print("  -> no variant or initialisation alone reaches the thesis's ~85 % on 2-2-1 within 1000 epochs;"
+              if best["closest_without_restart"]["success_rate"] < 0.75 else "  ->",
+              "a restart rule does: the thesis's figure is consistent with re-initialising unsolved runs.")
 
     sizes = [1000, 10000] if quick else [1000, 10000, 50000]
     out["nfq"] = table_nfq(sizes, 100 if quick else 1000, peak["peak"])

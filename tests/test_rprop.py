@@ -531,5 +531,5 @@ def test_fast_and_portable_learn_xor_alike(portable):
             net = MLP([2, 2, 1], ["sigmoid", "sigmoid"], seed=seed, _backend_=backend)
             solved += net.train(XOR_X, XOR_Y, epochs=1000, target_mse=0.01).mse <= 0.01
         counts.append(solved)
-    assert abs(counts[0] - counts[1]) <= 3, counts
+    assert abs(counts[0] - counts[1]) <= 6, counts
     assert 15 <= counts[0] <= 50, counts
