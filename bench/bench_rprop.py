@@ -465,9 +465,14 @@ def main() -> None:
         print("closest to the thesis's 2-2-1 figure without restarts: " + describe(best["closest_without_restart"]))
         print("highest success without restarts: " + describe(best["best_without_restart"]))
         print("closest overall: " + describe(best["closest"]))
-        print("  -> no variant or initialisation alone reaches the thesis's ~85 % on 2-2-1 within 1000 epochs;"
-              if best["closest_without_restart"]["success_rate"] < 0.75 else "  ->",
-              "a restart rule does: the thesis's figure is consistent with re-initialising unsolved runs.")
+        bw, cl = best["best_without_restart"], best["closest"]
+        if cl["restart"] and bw["success_rate"] < 0.8:
+            print(f"  -> no variant or initialisation alone reaches ~85 % on 2-2-1 within 1000 epochs "
+                  f"(best {100 * bw['success_rate']:.0f} %); restarting unsolved runs with new random weights "
+                  f"every {cl['restart']} epochs does ({cl['algorithm']}): the thesis's figure is consistent "
+                  "with such a restart rule.")
+        else:
+            print(f"  -> the thesis's 2-2-1 figure is reached by: {describe(cl)}")
 
     sizes = [1000, 10000] if quick else [1000, 10000, 50000]
     out["nfq"] = table_nfq(sizes, 100 if quick else 1000, peak["peak"])
