@@ -375,23 +375,23 @@ static int SFX(to_tile)(const REAL *X, size_t n, int d, size_t r0, REAL *tile)
 static int SFX(q_tile)(const REAL *S, size_t n_rows, int d, int n_actions, size_t r0, REAL *tile)
 {
     size_t rows = n_rows - r0 < (size_t)T ? n_rows - r0 : (size_t)T;
+    const int n_in = d + n_actions;
+    memset(tile, 0, (size_t)n_in * T * sizeof(REAL));
+    size_t st = r0 / (size_t)n_actions;
+    int a = (int)(r0 % (size_t)n_actions);
     int ok = 1;
-    for (int i = 0; i < d; i++) {
-        REAL *dst = tile + (size_t)i * T;
-        for (size_t b = 0; b < rows; b++) {
-            REAL v = S[((r0 + b) / (size_t)n_actions) * (size_t)d + i];
+    for (size_t b = 0; b < rows; b++) {
+        const REAL *s = S + st * (size_t)d;
+        for (int i = 0; i < d; i++) {
+            REAL v = s[i];
             ok &= (v - v == 0);
-            dst[b] = v;
+            tile[(size_t)i * T + b] = v;
         }
-        for (size_t b = rows; b < (size_t)T; b++)
-            dst[b] = 0;
-    }
-    for (int a = 0; a < n_actions; a++) {
-        REAL *dst = tile + (size_t)(d + a) * T;
-        for (size_t b = 0; b < rows; b++)
-            dst[b] = ((r0 + b) % (size_t)n_actions == (size_t)a) ? (REAL)1 : (REAL)0;
-        for (size_t b = rows; b < (size_t)T; b++)
-            dst[b] = 0;
+        tile[(size_t)(d + a) * T + b] = 1;
+        if (++a == n_actions) {
+            a = 0;
+            st++;
+        }
     }
     return ok;
 }
