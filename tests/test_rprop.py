@@ -533,3 +533,22 @@ def test_fast_and_portable_learn_xor_alike(portable):
         counts.append(solved)
     assert abs(counts[0] - counts[1]) <= 6, counts
     assert 15 <= counts[0] <= 50, counts
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("act", ["sigmoid", "tanh", "relu", "linear"])
+def test_activation_accuracy_and_overflow(dtype, act):
+    net = MLP([1, 1], [act], dtype=dtype)
+    net.set_weights(np.array([1.0, 0.0]))
+    z = np.concatenate([np.linspace(-30, 30, 6001), [-1e30, -1e4, -700, -89, 89, 700, 1e4, 1e30]])
+    if dtype == np.float32:
+        z = z[np.abs(z) < 3e38]
+    y = net.forward(z.astype(dtype)[:, None])[:, 0].astype(np.float64)
+    assert np.isfinite(y).all()
+    zz = z.astype(dtype).astype(np.float64)
+    with np.errstate(over="ignore"):
+        ref = _act(act, zz)
+    tol = 4e-7 if dtype == np.float32 else 4e-15
+    assert np.all(np.abs(y - ref) <= tol * np.maximum(1.0, np.abs(ref)) + (1e-37 if dtype == np.float32 else 1e-300))
+    if act == "sigmoid":
+        assert y.min() >= 0 and y.max() <= 1
