@@ -75,10 +75,12 @@ def test_scripted_operator_over_http_every_accepted_command_is_one_stored_transi
         assert all(e["mti"] == 0.0 for e in eps)
 
 
-def test_gateway_restart_resumes_the_http_operator(tmp_path):
-    """The gateway process dies and comes back: the stream reconnects, commands go on."""
+def test_walking_409_and_gateway_restart_resumes_the_http_operator(tmp_path):
+    """Realtime pace: walking states stream and a command while walking is 409. Then the gateway
+    process dies and comes back: the stream reconnects, commands go on."""
     port = free_port()
-    sets = gateway_sets(port) + ["arbiter.schedule=operator", "task.max_steps=1000", "learner.train=false"]
+    sets = gateway_sets(port) + ["arbiter.schedule=operator", "task.max_steps=1000", "learner.train=false",
+                                 "sim.pace=realtime", "sim.action_duration_s=0.8", "sim.display_hz=10"]
     with Stack(tmp_path / "gw2", sets, services=("sim", "learner", "arbiter", "gateway")) as st:
         base = f"http://127.0.0.1:{port}"
         wait_for_gateway(base)
@@ -89,6 +91,14 @@ def test_gateway_restart_resumes_the_http_operator(tmp_path):
             turn = transport.next_turn(10)
             assert turn is not None
             assert transport.send(turn.episode_id, turn.step, 0, "t").accepted
+            h = {"Authorization": "Bearer op-e2e-token", "X-Client-Id": transport.client_id}
+            r = httpx.post(f"{base}/api/command", headers=h,
+                           json={"episode_id": turn.episode_id, "step": turn.step + 1, "action": 0})
+            assert r.status_code == 409 and "walking" in r.json()["detail"], r.text
+            with httpx.Client(base_url=base, headers=h) as cl:
+                st.wait(lambda: cl.get("/api/state").json()["walking"], 5, "a walking state", poll=0.05)
+            turn = transport.next_turn(10)
+            assert turn is not None and turn.step == 1
             gw = st.sup.children["gateway"]
             gw.stop()
             with pytest.raises(Exception):
@@ -99,7 +109,7 @@ def test_gateway_restart_resumes_the_http_operator(tmp_path):
             end = time.monotonic() + 10
             while True:
                 turn2 = transport.next_turn(1.0)
-                if turn2 is not None and turn2.step > turn.step:
+                if turn2 is not None and turn2.step >= turn.step:
                     break
                 assert time.monotonic() < end, "no turn after the gateway came back"
             assert transport.send(turn2.episode_id, turn2.step, 1, "t").accepted

@@ -146,7 +146,13 @@ class Backend:
             self._adopt_status(data)
 
     def _adopt_status(self, st: dict) -> None:
-        """Take the arbiter's idea of the current step when no event said otherwise lately."""
+        """Take the arbiter's idea of the current step (and state) when no event said otherwise lately."""
+        sst = st.get("state")
+        if isinstance(sst, dict) and sst.get("robot") == self.robot and isinstance(sst.get("seq"), int):
+            if self.state is None or sst["seq"] > int(self.state.get("seq", -1)):
+                self.state = sst  # e.g. after a gateway restart, before the robot moves again
+                if not self.trail and "pose" in sst:
+                    self.trail.append(tuple(sst["pose"][:2]))
         if time.monotonic() - self._position_at < 1.0:
             return
         ep_id = st.get("episode_id")

@@ -185,9 +185,10 @@ watchdog = setInterval(() => {
 }, 5000);
 
 function applySnapshot(s) {
-  tl.state = s.state; tl.current = s.current || {}; tl.episode = s.episode; tl.lastStep = s.last_step;
+  if (s.state) tl.state = s.state;  // a restarted gateway may not have seen the robot yet
+  tl.current = s.current || {}; tl.episode = s.episode; tl.lastStep = s.last_step;
   tl.proposal = s.proposal; tl.episodeEnd = s.episode_end; tl.evaluation = s.evaluation; tl.weights = s.weights;
-  tl.status = s.status || {}; tl.health = s.health || {}; tl.trail = (s.trail || []).slice();
+  tl.status = s.status || {}; tl.health = s.health || {}; if ((s.trail || []).length || !tl.trail.length) tl.trail = (s.trail || []).slice();
   applySeat(s.seat);
   renderAll();
 }
