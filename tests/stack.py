@@ -50,9 +50,7 @@ class Stack:
         self.close()
 
     def close(self) -> None:
-        self.operator_stop.set()
-        if self.operator_thread:
-            self.operator_thread.join(10)
+        self.stop_operator()
         if self.bus:
             self.bus.close()
         self.sup.stop()
@@ -68,10 +66,18 @@ class Stack:
         return reply.rows
 
     def start_operator(self, profile: str = "expert") -> None:
+        self.stop_operator()
+        self.operator_stop = threading.Event()
         op = ScriptedOperator(profile, len(self.cfg.task.actions))
         transport = ZenohTransport(self.bus)
         self.operator_thread = threading.Thread(target=drive, args=(op, transport, self.operator_stop), daemon=True)
         self.operator_thread.start()
+
+    def stop_operator(self) -> None:
+        self.operator_stop.set()
+        if self.operator_thread:
+            self.operator_thread.join(10)
+            self.operator_thread = None
 
     def wait(self, predicate, timeout: float, what: str, poll: float = 0.2):
         end = time.monotonic() + timeout

@@ -14,6 +14,8 @@ from pathlib import Path
 import msgpack
 
 from stack import Stack
+from teleolearn import contract as c
+from teleolearn.teleop.scripted import ScriptedOperator, ZenohTransport
 from test_backbone_e2e import assert_store_matches_sim_log, teach
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -28,7 +30,8 @@ def learner_versions(stack: Stack) -> list[int]:
 
 
 def test_kill_9_learner_then_arbiter_loses_nothing(tmp_path):
-    with Stack(tmp_path / "faults", ["arbiter.seed=5", "sim.seed=5", "arbiter.episodes=8"]) as st:
+    # eval_wait_s: with the learner frozen, evaluations go ahead on the last weights, episodes go on.
+    with Stack(tmp_path / "faults", ["arbiter.seed=5", "sim.seed=5", "arbiter.episodes=12", "arbiter.eval_wait_s=2"]) as st:
         st.start_operator("expert")
         st.control("start")
         st.wait(lambda: len(st.history("evaluations")) >= 2, 60, "two evaluated episodes")
@@ -44,12 +47,29 @@ def test_kill_9_learner_then_arbiter_loses_nothing(tmp_path):
         learner.start()  # restart: resumes from its store and checkpoint
         st.wait(lambda: st.status()["outbox_pending"] == 0, 30, "the outbox to drain after the restart")
 
-        # 2. kill -9 the arbiter in the middle of an episode, restart it.
-        st.wait(lambda: (st.status().get("step") or 0) >= 3, 30, "an episode in progress")
+        # 2. kill -9 the arbiter in the middle of an episode (3 operator steps in), restart it.
+        st.stop_operator()
+        st.control("set_schedule", schedule=c.Schedule(mode="operator"))
+        op, transport = ScriptedOperator("expert"), ZenohTransport(st.bus)
+
+        def operator_turn():
+            s = st.status()
+            return s if s["who"] == "operator" and not s["walking"] else None
+
+        while True:
+            s = st.wait(operator_turn, 60, "the operator's turn")
+            if s["step"] >= 3:
+                break
+            state = s["state"]
+            assert transport.send(s["episode_id"], s["step"], op.decide(state["distance"], state["angle"]), "test").accepted
         arbiter = st.sup.children["arbiter"]
         arbiter.kill9()
         arbiter.start()
         st.sup.wait_alive(["arbiter"], 30)
+        resumed = st.status()
+        assert (resumed["episode_id"], resumed["step"]) == (s["episode_id"], s["step"])
+        st.control("set_schedule", schedule=c.Schedule(mode="gated"))
+        st.start_operator("expert")
         st.wait(lambda: st.status()["finished"], 120, "the run to finish")
         st.wait(lambda: st.status()["outbox_pending"] == 0, 30, "the outbox to drain")
         n = assert_store_matches_sim_log(st)
