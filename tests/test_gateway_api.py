@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import threading
 import time
 import warnings
 
@@ -441,3 +442,59 @@ def test_lan_address_and_qr():
     art = qr_text(f"http://{addr}:8000/?token=abc").splitlines()
     assert len(art) >= 12 and len({len(line) for line in art}) == 1  # a square of half-block rows
     assert set("".join(art)) <= set(" █▀▄")
+
+
+# ---- fan-out through uvicorn: the shared-frame fast path and a reader that stalls ----------
+
+def test_fast_fanout_and_a_stalled_reader_does_not_hold_back_the_others():
+    import base64
+    import os
+    import socket
+
+    from websockets.sync.client import connect
+
+    from teleolearn.gateway.testing import ServerThread
+
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    router = open_router([ep])
+    cfg = loopback_config(ep)
+    srv = ServerThread(create_app(cfg), cfg.gateway.port).start()
+    try:
+        gw = srv.app_state()
+        url = f"ws://127.0.0.1:{cfg.gateway.port}/ws?token={cfg.gateway.viewer_token}"
+        # a reader that never reads: handshake by hand, then nothing
+        stalled = socket.socket()
+        stalled.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+        stalled.connect(("127.0.0.1", cfg.gateway.port))
+        key = base64.b64encode(os.urandom(16)).decode()
+        stalled.sendall((f"GET /ws?token={cfg.gateway.viewer_token} HTTP/1.1\r\nHost: x\r\nUpgrade: websocket\r\n"
+                         f"Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n\r\n").encode())
+        with connect(url, max_size=None, max_queue=None) as ws:
+            assert json.loads(ws.recv(5))["kind"] == "hello"
+            assert json.loads(ws.recv(5))["kind"] == "snapshot"
+            wait_for(lambda: len(gw.hub.clients) == 2 and all(c.fast for c in gw.hub.clients))
+            blob = "x" * 40000
+            n = 150  # ~6 MB: far more than the stalled reader's socket buffers and HIGH_WATER
+            got = []
+
+            def read():
+                while len(got) < n:
+                    f = json.loads(ws.recv(10))
+                    if f["kind"] == "bench":
+                        got.append(f["data"]["i"])
+            reader = threading.Thread(target=read, daemon=True)
+            reader.start()
+            for i in range(n):
+                srv.call(gw.hub.emit, "bench", {"i": i, "pad": blob})
+                time.sleep(0.002)
+            reader.join(20)
+            assert got == list(range(n))  # the live reader gets every frame, in order
+            slow = [c for c in gw.hub.clients if c.resyncs > 0]
+            assert len(slow) == 1 and slow[0].dropped > 0 and not slow[0].fast
+            # its transport buffer stays bounded: HIGH_WATER plus at most one frame and a snapshot
+            from teleolearn.gateway.fastws import HIGH_WATER
+            assert slow[0].raw.backlog() <= HIGH_WATER + 2 * 41000
+    finally:
+        stalled.close()
+        srv.stop()
+        router.close()

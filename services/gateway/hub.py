@@ -22,6 +22,8 @@ import uuid
 from collections import deque
 from typing import Any, Callable
 
+from .fastws import HIGH_WATER, text_frame
+
 RESYNC = object()  # queue marker: send a snapshot instead of the backlog
 
 
@@ -30,7 +32,8 @@ def dumps(obj: Any) -> str:
 
 
 class Client:
-    __slots__ = ("id", "queue", "dropped", "resyncs", "sent", "connected_at", "role", "client_id", "ws")
+    __slots__ = ("id", "queue", "dropped", "resyncs", "sent", "connected_at", "role", "client_id", "ws", "raw",
+                 "fast")
 
     def __init__(self, maxsize: int, role: str = "viewer", client_id: str = ""):
         self.id = uuid.uuid4().hex[:8]
@@ -42,6 +45,8 @@ class Client:
         self.role = role
         self.client_id = client_id
         self.ws = None
+        self.raw = None  # fastws.RawSocket when the server protocol offers it
+        self.fast = False  # frames go straight to the transport (the queue is empty)
 
 
 class Hub:
@@ -83,7 +88,24 @@ class Hub:
         text = f'{{"seq":{self.seq},"kind":"{kind}","data":{data_json}}}'
         self.ring.append((self.seq, text))
         self.frames += 1
+        frame = None
         for client in self.clients:
+            if client.fast:
+                raw = client.raw
+                if not raw.open():
+                    continue
+                if raw.backlog() <= HIGH_WATER:
+                    if frame is None:
+                        frame = text_frame(text)
+                    raw.write(frame)
+                    client.sent += 1
+                    continue
+                # too far behind: leave the fast path, drop the backlog, resync when it has drained
+                client.fast = False
+                client.dropped += 1
+                client.resyncs += 1
+                client.queue.put_nowait(RESYNC)
+                continue
             q = client.queue
             try:
                 q.put_nowait(text)

@@ -20,6 +20,7 @@ import uvicorn
 from teleolearn.service_main import parse
 
 from .app import create_app
+from .fastws import FanoutWebSocketProtocol
 from .lan import lan_address, print_qr
 
 
@@ -54,7 +55,7 @@ def main(argv=None) -> None:
         if args.lan:
             print_qr(u["operator"])
     server = _Server(uvicorn.Config(
-        app, host=g.host, port=g.port, log_level="warning", ws_per_message_deflate=False,
+        app, host=g.host, port=g.port, log_level="warning", ws=FanoutWebSocketProtocol, ws_per_message_deflate=False,
         timeout_graceful_shutdown=3, lifespan="on"))
     server.run()  # SIGINT/SIGTERM: stop serving, run the lifespan's shutdown (closes Zenoh), exit 0
     sys.exit(0 if server.started else 1)

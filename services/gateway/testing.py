@@ -11,6 +11,8 @@ import uvicorn
 
 from teleolearn.config import BusConfig, Config
 
+from .fastws import FanoutWebSocketProtocol
+
 
 def free_port() -> int:
     with socket.socket() as s:
@@ -33,7 +35,8 @@ class ServerThread:
 
     def __init__(self, app, port: int, host: str = "127.0.0.1"):
         self.server = uvicorn.Server(uvicorn.Config(app, host=host, port=port, log_level="warning",
-                                                    ws_per_message_deflate=False, lifespan="on"))
+                                                    ws=FanoutWebSocketProtocol, ws_per_message_deflate=False,
+                                                    lifespan="on"))
         self.thread = threading.Thread(target=self.server.run, name="uvicorn", daemon=True)
         self.url = f"http://{host}:{port}"
 

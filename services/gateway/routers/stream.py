@@ -18,6 +18,7 @@ import contextlib
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
 from ..auth import role_of
+from ..fastws import EXTENSION
 from ..hub import RESYNC, Client, dumps
 
 router = APIRouter()
@@ -33,10 +34,12 @@ def _snapshot_text(g, client_id: str, resync: bool = False) -> str:
 async def _sender(ws: WebSocket, client: Client, g) -> None:
     q = client.queue
     while True:
+        if client.raw is not None and q.empty():
+            client.fast = True  # caught up: the hub writes the next frames itself
         item = await q.get()
         if item is RESYNC:
             item = _snapshot_text(g, client.client_id, resync=True)
-        await ws.send_text(item)
+        await ws.send_text(item)  # waits while the transport is paused (a slow reader)
         client.sent += 1
 
 
@@ -53,6 +56,7 @@ async def stream(ws: WebSocket, token: str | None = None, client_id: str = "", s
     client_id = client_id[:64]
     client = Client(g.hub.queue_size, role, client_id)
     client.ws = ws
+    client.raw = ws.scope.get("extensions", {}).get(EXTENSION)
     resumed, replay = g.hub.attach(client, since, boot)
     first = [dumps({"seq": g.hub.seq if not resumed else since, "kind": "hello",
                     "data": {"boot": g.hub.boot, "resumed": resumed, "role": role, "head": g.hub.seq,
@@ -75,6 +79,7 @@ async def stream(ws: WebSocket, token: str | None = None, client_id: str = "", s
     except (WebSocketDisconnect, RuntimeError):
         pass
     finally:
+        client.fast = False
         g.hub.detach(client)
         if role == "operator" and client_id:
             g.seat.stream_closed(client_id)

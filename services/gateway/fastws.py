@@ -1,0 +1,56 @@
+"""Fan-out without per-client framing: one WebSocket frame encoded once, written to every client.
+
+A server's frames are not masked, so the bytes of a text frame are the same
+for every client. ``FanoutWebSocketProtocol`` (uvicorn's websockets-sansio
+protocol, plus one scope extension) lets the stream handler reach the
+connection's transport; the hub then writes the shared frame to each
+transport directly instead of going through Starlette and the protocol's
+per-client encoder. The transport's buffer is the client's bound: a client
+whose buffer holds more than ``HIGH_WATER`` bytes leaves the fast path, its
+backlog is dropped and it gets one snapshot (as with the bounded queue).
+Without this protocol (e.g. Starlette's TestClient) the stream falls back to
+``WebSocket.send_text``.
+"""
+
+from __future__ import annotations
+
+from uvicorn.protocols.websockets.websockets_sansio_impl import WebSocketsSansIOProtocol
+
+EXTENSION = "teleolearn.raw_websocket"
+HIGH_WATER = 256 * 1024  # bytes waiting in a client's transport buffer
+
+
+class FanoutWebSocketProtocol(WebSocketsSansIOProtocol):
+    async def run_asgi(self) -> None:
+        self.scope["extensions"][EXTENSION] = RawSocket(self)
+        await super().run_asgi()
+
+
+class RawSocket:
+    __slots__ = ("proto",)
+
+    def __init__(self, proto: WebSocketsSansIOProtocol):
+        self.proto = proto
+
+    def open(self) -> bool:
+        p = self.proto
+        return p.handshake_complete and not p.close_sent and not p.transport.is_closing()
+
+    def backlog(self) -> int:
+        return self.proto.transport.get_write_buffer_size()
+
+    def write(self, frame: bytes) -> None:
+        self.proto.transport.write(frame)
+
+
+def text_frame(text: str) -> bytes:
+    """One final, unmasked text frame (RFC 6455 section 5.2)."""
+    data = text.encode()
+    n = len(data)
+    if n < 126:
+        head = bytes((0x81, n))
+    elif n < 65536:
+        head = bytes((0x81, 126)) + n.to_bytes(2, "big")
+    else:
+        head = bytes((0x81, 127)) + n.to_bytes(8, "big")
+    return head + data
