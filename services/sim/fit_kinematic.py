@@ -8,7 +8,7 @@ mean and covariance of the reached displacement (x, y, theta in the start's
 robot frame, from MuJoCo's ground truth after settling) and the mean and
 standard deviation of its duration. ``KinematicFidelity`` samples from them.
 
-    python -m teleolearn.sim.fit_kinematic            # 100 runs per action
+    python -m teleolearn.sim.fit_kinematic            # 200 runs per action
     python -m teleolearn.sim.fit_kinematic --runs 20 --out /tmp/fit.json
 """
 
@@ -61,14 +61,17 @@ def sample(fid: DynamicFidelity, move: Move, warmups: list[Move], rng: np.random
     return {"d": displacement(start, res.pose), "duration": res.duration, "fell": res.fell or fid.falls > falls}
 
 
-def run(moves: list[Move], runs: int, seed: int, cfg: SimConfig | None = None, progress: bool = False) -> dict:
+def run(moves: list[Move], runs: int, seed: int, cfg: SimConfig | None = None, progress: bool = False,
+        per_instance: int = 25) -> dict:
+    """``runs`` samples per move, on a fresh DynamicFidelity every ``per_instance`` samples."""
     cfg = cfg or SimConfig(fidelity="dynamic")
-    fid = DynamicFidelity(cfg, seed=seed)
     rng = np.random.default_rng(seed)
     out = {}
     for move in moves:
         rows = []
         for k in range(runs):
+            if k % per_instance == 0:
+                fid = DynamicFidelity(cfg, seed=int(rng.integers(2**31)))
             rows.append(sample(fid, move, moves, rng))
             if progress and (k + 1) % 20 == 0:
                 print(f"  {move}: {k + 1}/{runs}", flush=True)
@@ -102,7 +105,7 @@ def git_commit() -> str:
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", type=int, default=100)
+    ap.add_argument("--runs", type=int, default=200)
     ap.add_argument("--seed", type=int, default=12345)
     ap.add_argument("--out", type=Path, default=MOTION_MODEL_FILE)
     a = ap.parse_args(argv)
@@ -118,7 +121,7 @@ def main(argv: list[str] | None = None) -> None:
         "what": "kinematic motion model fitted to the dynamic NAO walk (MuJoCo ground truth after settling); "
                 "displacement (x, y, theta) in the start's robot frame",
         "protocol": "reset at a random pose, floor friction uniform in sim.friction, one random warm-up action, "
-                    "then the measured action",
+                    "then the measured action; a new dynamic fidelity every 25 samples",
         "runs_per_action": a.runs,
         "seed": a.seed,
         "friction": list(cfg.friction),
