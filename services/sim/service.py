@@ -1,7 +1,7 @@
 """The sim service: one fidelity per robot instance, served through the contract.
 
 Per robot (``SimConfig.robots``, e.g. "operator" and "eval"): a queryable
-for act, reset and snapshot, and a publisher of State messages (after every
+for act, reset, snapshot and render (offscreen PNG), and a publisher of State messages (after every
 action, and at the display rate while walking). Every executed action is
 appended to the sim's own log (``<data>/sim-<robot>.log``, one JSON line per
 action), the ground truth that tests check the learner's store against.
@@ -13,6 +13,7 @@ import json
 import logging
 import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +31,8 @@ log = logging.getLogger("teleolearn.sim")
 class Robot:
     """One robot instance: its fidelity, its keys, its state sequence."""
 
-    def __init__(self, name: str, cfg: Config, bus: Bus, seed: int, realtime: bool, log_dir: Path):
+    def __init__(self, name: str, cfg: Config, bus: Bus, seed: int, realtime: bool, log_dir: Path,
+                 renderer: ThreadPoolExecutor):
         self.name, self.cfg, self.bus = name, cfg, bus
         self.task = Task(cfg.task)
         self.fidelity: Fidelity = make_fidelity(cfg.sim, seed)
@@ -48,6 +50,8 @@ class Robot:
         bus.serve(bus.keys.sim_act(name), self.on_act, c.ActRequest)
         bus.serve(bus.keys.sim_reset(name), self.on_reset, c.ResetRequest)
         bus.serve(bus.keys.sim_snapshot(name), self.on_snapshot, c.SnapshotRequest)
+        self.renderer = renderer
+        bus.serve(bus.keys.sim_render(name), self.on_render, c.RenderRequest)
 
     def state(self, pose=None, walking: bool = False, fell: bool = False, recovered: str = "") -> c.State:
         pose = self.fidelity.pose if pose is None else pose
@@ -59,6 +63,12 @@ class Robot:
             fallen=fell, falls=self.fidelity.falls, recovered=recovered, walking=walking,
             fidelity=self.fidelity.name, physics=self.fidelity.physics, duration=self.duration, tag=self.tag,
         )
+
+    def on_render(self, msg: c.RenderRequest) -> c.RenderReply:
+        from teleolearn.sim.render import handle_render  # loads the GL backend only when asked
+
+        # One thread owns every GL context: Zenoh answers queries from a pool of threads.
+        return self.renderer.submit(handle_render, self.fidelity, msg).result(timeout=60)
 
     def on_snapshot(self, _msg: c.SnapshotRequest) -> c.State:
         with self.lock:  # a snapshot reflects only completed actions
@@ -119,16 +129,18 @@ def serve(cfg: Config, bus: Bus, stop: threading.Event) -> None:
     data = Path(cfg.store.data_dir)
     data.mkdir(parents=True, exist_ok=True)
     robots = []
+    renderer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="render")
     for i, name in enumerate(cfg.sim.robots):
         # The operator's robot walks at the configured pace; the evaluation robot is headless and fast.
         realtime = cfg.sim.pace == "realtime" and name != "eval"
-        robots.append(Robot(name, cfg, bus, cfg.sim.seed * 1000 + i, realtime, data))
+        robots.append(Robot(name, cfg, bus, cfg.sim.seed * 1000 + i, realtime, data, renderer))
     fid = robots[0].fidelity
     if not fid.physics:
         log.warning("sim fidelity %s is NOT PHYSICS (%s)", fid.name, getattr(fid, "source", ""))
     bus.announce()
     log.info("sim up: robots %s, fidelity %s, pace %s", list(cfg.sim.robots), cfg.sim.fidelity, cfg.sim.pace)
     stop.wait()
+    renderer.shutdown(wait=True)
     for r in robots:
         r.close()
 
