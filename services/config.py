@@ -128,7 +128,9 @@ class ArbiterConfig:
 
 @dataclass
 class SimConfig:
-    fidelity: str = "kinematic"  # kinematic | dynamic
+    # dynamic: the MuJoCo NAO walking (the real thing, the default); kinematic: the motion model
+    # fitted to it (not physics; tests and large sweeps set it explicitly)
+    fidelity: str = "dynamic"  # dynamic | kinematic
     pace: str = "fast"  # fast | realtime
     robots: tuple[str, ...] = ("operator", "eval")
     # kinematic fidelity until the fit to the dynamic walk exists:
