@@ -6,8 +6,8 @@ Two profiles:
 - ``thesis``: exactly what the thesis states (sigmoid output, warm start,
   action 3 printed with y = +0.1, the fixed autonomy ramp);
 - ``default``: the project's best measured setting (mirrored action 3,
-  re-initialised network each cycle, linear output, performance-gated
-  autonomy).
+  re-initialised network each cycle, linear output, hint-to-goal patterns,
+  performance-gated autonomy).
 
 Overrides come from a TOML/JSON file (``--config FILE``) and from the command
 line (``--set learner.epochs=500``). Each service reads its own section.
@@ -97,7 +97,9 @@ class LearnerConfig:
     # (keeps the eq. 6.1 max-targets from feeding on the network's own extrapolation).
     q_clip: bool = False
     # Riedmiller's hint-to-goal heuristic: this many artificial states inside S+, every action target goal_cost.
-    hint_to_goal: int = 0
+    # Default 50: measured by `make experiment` (docs/report-example/): with it every seed solves every test spot
+    # within 30 episodes (10/10 seeds, in-process sweep), without it 2/10; the thesis does not use it.
+    hint_to_goal: int = 50
     # NFQ iterations per training cycle (one cycle after each episode); the thesis does one. Each iteration
     # propagates costs one step further back from the goal.
     iterations: int = 1
@@ -178,7 +180,8 @@ def thesis_overrides() -> dict:
     """The thesis exactly as written (chapter 6)."""
     return {
         "task": {"actions": [(0.25, 0.0, 0.0), (0.1, 0.1, math.pi / 6), (0.1, 0.1, -math.pi / 6)]},
-        "learner": {"output": "sigmoid", "output_scale": 1.0, "reinit_each_cycle": False},
+        "learner": {"output": "sigmoid", "output_scale": 1.0, "reinit_each_cycle": False, "hint_to_goal": 0,
+                    "q_clip": False, "iterations": 1},
         "arbiter": {"schedule": "ramp"},
     }
 
