@@ -36,22 +36,31 @@ from teleolearn.task import evaluation_spots
 
 log = logging.getLogger("teleolearn.experiment")
 
-# In-process ablations: (label, title, profile, overrides, operator). The first is the default itself,
-# so that in-process and stack numbers can be compared.
+# In-process ablations: (label, title, profile, overrides, operator). Each changes one thing from the default
+# (or is a profile); the first is the default itself, so that in-process and stack numbers can be compared.
 ABLATIONS = [
     ("inproc-default", "default (in-process)", "default", [], "expert"),
+    ("no-hint", "no hint-to-goal patterns", "default", ["learner.hint_to_goal=0"], "expert"),
     ("plain-targets", "plain NFQ targets on the operator's data (no eq. 6.1)", "default",
      ["learner.modified_targets=false"], "expert"),
-    ("sigmoid-output", "sigmoid output (thesis), re-init", "default", ["learner.output=sigmoid"], "expert"),
+    ("sigmoid-output", "sigmoid output (thesis; caps Q near 1.09)", "default", ["learner.output=sigmoid"], "expert"),
     ("scaled-sigmoid", "sigmoid output, targets / 10", "default",
      ["learner.output=scaled_sigmoid", "learner.output_scale=10"], "expert"),
-    ("warm-start", "warm start (thesis), linear output", "default", ["learner.reinit_each_cycle=false"], "expert"),
+    ("warm-start", "warm start each cycle (thesis) instead of re-init", "default", ["learner.reinit_each_cycle=false"],
+     "expert"),
+    ("irprop-plus", "iRprop+ instead of iRprop-", "default", ["learner.algorithm=irprop+"], "expert"),
+    ("q-clip", "bootstrap Q clipped to [0, 10]", "default", ["learner.q_clip=true"], "expert"),
+    ("iterations-3", "3 NFQ iterations per cycle", "default", ["learner.iterations=3"], "expert"),
+    ("dmax-1", "Δmax = 1 instead of 50", "default", ["learner.delta_max=1"], "expert"),
+    ("epochs-300", "300 epochs per cycle instead of 1000", "default", ["learner.epochs=300"], "expert"),
+    ("hidden-10", "2 x 10 hidden units instead of 2 x 20", "default", ["learner.hidden=[10,10]"], "expert"),
     ("thesis-inproc", "thesis profile (in-process)", "thesis", [], "expert"),
-    ("thesis-action3", "default with the thesis's literal action 3 (y = +0.1)", "default",
-     ['task.actions=[[0.25,0,0],[0.1,0.1,0.5235987755982988],[0.1,0.1,-0.5235987755982988]]'], "expert"),
+    ("thesis-action3", "thesis's literal action 3 (y = +0.1)", "default",
+     ["task.actions=[[0.25,0,0],[0.1,0.1,0.5235987755982988],[0.1,0.1,-0.5235987755982988]]"], "expert"),
     ("ramp", "fixed ramp schedule (thesis) instead of gated", "default", ["arbiter.schedule=ramp"], "expert"),
+    ("gated-slow", "gated schedule, step up 0.25 instead of 0.5", "default", ["arbiter.gated_step_up=0.25"], "expert"),
     ("sloppy", "sloppy operator (15 % mistakes, 8° bias)", "default", [], "sloppy"),
-    ("slow", "slow operator (1 step delay)", "default", [], "slow"),
+    ("slow", "slow operator (acts on the state one step old)", "default", [], "slow"),
 ]
 
 
@@ -161,7 +170,8 @@ def main(argv=None) -> None:
     titles = {"default": "default (project)", "thesis": "thesis profile"}
 
     with ProcessPoolExecutor(args.parallel) as pool:
-        # 1. main configurations through the stack
+        # 1. main configurations through the stack; the dynamic confirmation (slowest) is submitted first
+        dyn_runs = []
         if args.in_process:
             for prof in profiles:
                 groups.append(run_inproc_group(prof, titles.get(prof, prof) + " (in-process)", prof, sets, seeds,
@@ -169,11 +179,17 @@ def main(argv=None) -> None:
         else:
             from teleolearn.experiment.runner import run_stack
 
-            jobs = [(prof, s) for prof in profiles for s in seeds]
             with ThreadPoolExecutor(args.parallel) as tp:
+                dyn_futs = []
+                if dynamic_available and dyn_seeds > 0:
+                    print(f"dynamic confirmation: {dyn_seeds} seed(s) x {dyn_eps} episodes on the walking NAO (beside "
+                          "the kinematic runs)", flush=True)
+                    dyn_futs = [tp.submit(run_stack, profiles[0], sets, 100 + s, dyn_eps, "dynamic", work, args.operator,
+                                          "dynamic", args.config, progress, 1800.0, args.keep_data)
+                                for s in range(1, dyn_seeds + 1)]
                 futs = {(prof, s): tp.submit(run_stack, prof, sets, s, args.episodes, prof, work, args.operator,
                                              "kinematic", args.config, progress, 900.0, args.keep_data)
-                        for prof, s in jobs}
+                        for prof in profiles for s in seeds}
                 for prof in profiles:
                     runs = [futs[(prof, s)].result() for s in seeds]
                     for r in runs:
@@ -182,6 +198,7 @@ def main(argv=None) -> None:
                     cfg = config_mod.load(prof, args.config, sets)
                     groups.append(report.Group(prof, titles.get(prof, prof), runs, cfg.to_dict(), "stack", "kinematic",
                                                args.episodes))
+                dyn_runs = [f.result() for f in dyn_futs]
         # 2. the classic NFQ baseline
         baseline = None
         if not args.no_nfq:
@@ -198,23 +215,20 @@ def main(argv=None) -> None:
                 ablations.append(run_inproc_group(label, title, prof, sets + extra,
                                                   list(range(1, args.ablation_seeds + 1)), args.episodes, op, pool,
                                                   progress))
-    # 4. dynamic confirmation
-    if dynamic_available and dyn_seeds > 0:
-        from teleolearn.experiment.runner import run_stack
-
-        print(f"dynamic confirmation: {dyn_seeds} seed(s) x {dyn_eps} episodes on the walking NAO", flush=True)
-        druns = [run_stack(profiles[0], sets, 100 + s, dyn_eps, "dynamic", work, args.operator, "dynamic", args.config,
-                           progress, 1800.0, args.keep_data) for s in range(1, dyn_seeds + 1)]
+    # 4. the dynamic confirmation's group
+    if dyn_runs:
         cfg = config_mod.load(profiles[0], args.config, sets + ["sim.fidelity=dynamic"])
-        dyn_group = report.Group("dynamic", f"{titles.get(profiles[0], profiles[0])} on the dynamic NAO", druns,
+        dyn_group = report.Group("dynamic", f"{titles.get(profiles[0], profiles[0])} on the dynamic NAO", dyn_runs,
                                  cfg.to_dict(), "stack", "dynamic", dyn_eps)
-        ok = [r for r in druns if not r.error]
+        ok = [r for r in dyn_runs if not r.error]
         dynamic_note = (f"{len(ok)} of {dyn_seeds} seed(s), {dyn_eps} episodes each, on the dynamic fidelity (MuJoCo NAO "
-                        f"walking moveTo); numbers in the 'dynamic' column/summary entry."
-                        + ("" if len(ok) == dyn_seeds else " Failed: " + "; ".join(r.error for r in druns if r.error)))
+                        "walking moveTo, evaluation on the dynamic NAO too); its numbers are the 'dynamic' column. "
+                        + ("" if len(ok) == dyn_seeds else "Failed: " + "; ".join(r.error for r in dyn_runs if r.error)))
         groups.append(dyn_group)
     elif not dynamic_available:
         dynamic_note = "missing: the dynamic fidelity (teleolearn.sim.dynamic) is not in this build."
+    elif args.in_process:
+        dynamic_note = "skipped (--in-process)."
     else:
         dynamic_note = "skipped (--dynamic-seeds 0)."
 

@@ -106,9 +106,10 @@ def summarize(res: Results) -> dict:
         b = base["transitions_to_first_all_success"]["median"]
         if a is not None and b is not None and b > 0:
             ratio_nfq = a / b
-        elif a is not None and b is None:
-            ratio_nfq = {"upper_bound": None if not base["transitions_to_first_all_success"] else
-                         a / max(1, _baseline_transitions_lower_bound(res.baseline))}
+        elif a is not None:
+            # NFQ alone did not reach it in most seeds: it would have needed more than it had used when capped,
+            # so the ratio is below this bound.
+            ratio_nfq = f"< {a / max(1, _baseline_transitions_lower_bound(res.baseline)):.3f}"
     out = {
         "name": res.name,
         "episodes_to_all_success": main["episodes_to_all_success"]["median"] if main else None,
@@ -127,8 +128,11 @@ def summarize(res: Results) -> dict:
 
 
 def _baseline_transitions_lower_bound(g: Group) -> int:
-    """Transitions the baseline had used when it stopped unsolved (the median of the seeds')."""
-    vals = [sum(e["steps"] for e in r.episodes) for r in ok_runs(g)]
+    """Median over seeds of the transitions to the first 100 % test success, or (not reached) the transitions used."""
+    vals = []
+    for r in ok_runs(g):
+        k = next((e["episode"] for e in sorted(r.evaluations, key=lambda e: e["episode"]) if e["success_rate"] >= 1.0), None)
+        vals.append(sum(e["steps"] for e in r.episodes if k is None or e["episode"] <= k))
     return int(np.median(vals)) if vals else 0
 
 
@@ -205,7 +209,7 @@ def fig_test_cost(res: Results, path: Path) -> None:
                label=f"thesis: all test trials succeed after ≈{THESIS['episodes_to_all_success']} episodes")
     ax.axvline(TARGETS["episodes_to_all_success"], color="tab:green", ls=":", lw=1,
                label=f"target: from episode {TARGETS['episodes_to_all_success']}")
-    ax.axhline(sum(res.optimal) * 0.1 / len(res.optimal) if res.optimal else 0, color="tab:red", ls="-.", lw=1,
+    ax.axhline(0.1 * (sum(res.optimal) - len(res.optimal)) / len(res.optimal) if res.optimal else 0, color="tab:red", ls="-.", lw=1,
                label="optimal planner (mean action model)")
     ax.set_xlabel("episode")
     ax.set_ylabel(f"average test cost over {len(res.optimal)} spots (cap 5)")
@@ -420,8 +424,10 @@ def write_markdown(res: Results, summ: dict, out: Path, figs: dict) -> None:
                  f"{_med(b['transitions_to_first_all_success'], None, 0)}. "
                  + (f"With the operator ({res.groups[0].title}) the median transitions to the first 100 % test success are "
                     f"**{_f(rn, 2)}×** those of NFQ alone (target ≤ 0.5)." if isinstance(rn, float) else
-                    "NFQ alone did not reach 100 % test success in most seeds within the cap, so the ratio is an upper "
-                    f"bound: {json.dumps(rn)} (operator transitions / transitions NFQ had used when capped)."))
+                    (f"NFQ alone did not reach 100 % test success in most seeds within the cap, so only a bound is known: "
+                     f"with the operator the transitions are **{rn}×** those NFQ alone needs (NFQ's count taken as what "
+                     "it had used when capped, or when solved)." if rn else
+                     "The operator runs did not reach 100 % test success in most seeds, so there is no ratio.")))
         L.append("")
     L.append("### Steps per test spot after learning (last evaluation, median over seeds) vs the optimal planner\n")
     spots = res.spots
@@ -431,7 +437,7 @@ def write_markdown(res: Results, summ: dict, out: Path, figs: dict) -> None:
         pose, ball = spots[i] if i < len(spots) else ((0, 0, 0), (0, 0))
         d, a = relative(tuple(pose), tuple(ball))
         row = f"| {i} | d {d:.1f} m, bearing {math.degrees(a):+.0f}° | {o} | "
-        row += " | ".join(f"{_f(c['steps_after_learning_median_per_spot'][i], 1, 'fail')} | "
+        row += " | ".join(f"{_f(c['steps_after_learning_median_per_spot'][i], 1) if c['steps_after_learning_median_per_spot'][i] is not None else 'fail'} | "
                           f"{_f(c['steps_ratio_to_optimal']['per_spot_median'][i], 2)}" for c in cs)
         L.append(row + " |")
     L.append("")
