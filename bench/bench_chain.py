@@ -247,7 +247,7 @@ async def _operator_steps(host: str, port: int, n: int, bus) -> dict:
     from teleolearn import contract as c
 
     zq: queue.Queue = queue.Queue()
-    bus.subscribe(bus.keys.arbiter_events, lambda m: zq.put((time.perf_counter(), m)), c.Turn, c.StepDone)
+    bus.subscribe(bus.keys.arbiter_events, lambda m: zq.put((time.perf_counter(), m)))
     loop = asyncio.get_running_loop()
     frames: asyncio.Queue = asyncio.Queue()
     opened = asyncio.Event()
@@ -392,6 +392,7 @@ def fanout(cfg, levels, seconds: float, hz: float = 30.0) -> list[dict]:
     seq = 0
     rows = []
     try:
+        failed_in_a_row = 0
         for n in levels:
             attempts = []
             for attempt in range(2):  # a level that fails is measured once more (a shared, busy machine)
@@ -409,7 +410,8 @@ def fanout(cfg, levels, seconds: float, hz: float = 30.0) -> list[dict]:
             print(f"  {n:4d} viewers: p50 {res['p50_ms']:6.2f} ms  p99 {res['p99_ms']:6.2f} ms  "
                   f"delivered min {100 * res['delivered_min']:6.2f} %  {'ok' if res['ok'] else 'FAIL'}"
                   + (" (2nd attempt)" if len(attempts) > 1 else ""), flush=True)
-            if not res["ok"]:
+            failed_in_a_row = 0 if res["ok"] else failed_in_a_row + 1
+            if failed_in_a_row == 2:
                 break
     finally:
         bus.close()
@@ -429,8 +431,8 @@ def main() -> None:
         return viewers_main(args.viewers[0], int(args.viewers[1]))
 
     n_steps = 200 if args.quick else args.steps
-    levels = [1, 50, 100, 200] if args.quick else [1, 25, 50, 100, 150, 200, 250, 300, 400, 500]
-    seconds = 2.0 if args.quick else 5.0
+    levels = [1, 50, 100, 200] if args.quick else [1, 25, 50, 100, 200, 300, 400, 500, 750, 1000]
+    seconds = 2.0 if args.quick else 6.0
     out: dict = {"name": "chain", "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
                                               "platform": platform.platform()},
                  "when": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
