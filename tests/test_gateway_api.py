@@ -498,3 +498,13 @@ def test_fast_fanout_and_a_stalled_reader_does_not_hold_back_the_others():
         stalled.close()
         srv.stop()
         router.close()
+
+
+def test_stream_ignores_junk_from_clients(stack):
+    cfg = stack["cfg"]
+    with stack["client"].websocket_connect(f"/ws?token={cfg.gateway.viewer_token}") as ws:
+        frames(ws, 2)
+        ws.send_bytes(b"\x00\xff")
+        ws.send_text("{not json")
+        ws.send_text("ping")
+        assert frames(ws, 1, kinds={"pong"})

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import logging
 
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
@@ -22,6 +23,7 @@ from ..fastws import EXTENSION
 from ..hub import RESYNC, Client, dumps
 
 router = APIRouter()
+log = logging.getLogger("teleolearn.gateway")
 PONG = '{"seq":null,"kind":"pong","data":{}}'
 
 
@@ -41,6 +43,20 @@ async def _sender(ws: WebSocket, client: Client, g) -> None:
             item = _snapshot_text(g, client.client_id, resync=True)
         await ws.send_text(item)  # waits while the transport is paused (a slow reader)
         client.sent += 1
+
+
+def _sender_done(task: asyncio.Task, ws: WebSocket) -> None:
+    """A sender that failed (not cancelled) closes the stream: the client reconnects and resyncs."""
+    if task.cancelled() or task.exception() is None:
+        return
+    if not isinstance(task.exception(), (WebSocketDisconnect, RuntimeError, OSError)):
+        log.error("stream sender failed: %r", task.exception())
+    asyncio.ensure_future(_close_quietly(ws))
+
+
+async def _close_quietly(ws: WebSocket) -> None:
+    with contextlib.suppress(Exception):
+        await ws.close(code=1011, reason="stream error")
 
 
 @router.websocket("/ws")
@@ -69,14 +85,18 @@ async def stream(ws: WebSocket, token: str | None = None, client_id: str = "", s
         for text in first:
             await ws.send_text(text)
         sender = asyncio.create_task(_sender(ws, client, g))
+        sender.add_done_callback(lambda t: _sender_done(t, ws))
         while True:
-            msg = await ws.receive_text()
-            if msg.strip() == "ping" or msg.strip() == '{"type":"ping"}':
+            msg = await ws.receive()
+            if msg["type"] == "websocket.disconnect":
+                break
+            text = (msg.get("text") or "").strip()
+            if text in ("ping", '{"type":"ping"}'):
                 try:
                     client.queue.put_nowait(PONG)
                 except asyncio.QueueFull:
                     pass
-    except (WebSocketDisconnect, RuntimeError):
+    except (WebSocketDisconnect, RuntimeError, OSError):
         pass
     finally:
         client.fast = False
