@@ -144,7 +144,7 @@ def main() -> None:
     n = 100 if a.quick else a.actions
     nb = 5 if a.quick else a.baseline_actions
     dt = SimConfig().physics_dt
-    print(f"NAO H25 V5 in MuJoCo, dt {dt} s, walk engine placo (control 10 ms); load average {os.getloadavg()[0]:.2f}")
+    print(f"NAO H25 V5 in MuJoCo, dt {dt} s, walk engine placo (IK every 20 ms, actuator targets every 10 ms); load average {os.getloadavg()[0]:.2f}")
 
     phys, phys_wall = physics_rtf(20.0, dt)
     phys_2ms, _ = physics_rtf(10.0, 0.002)
