@@ -435,7 +435,8 @@ def main() -> None:
     seconds = 2.0 if args.quick else 6.0
     out: dict = {"name": "chain", "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
                                               "platform": platform.platform()},
-                 "when": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+                 "when": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+                 "load_average_at_start": os.getloadavg()}
     with tempfile.TemporaryDirectory() as tmp:
         sets = ["sim.fidelity=kinematic", "sim.pace=fast", "arbiter.schedule=operator", "learner.train=false",
                 "eval.enabled=false", "task.max_steps=1000"]
@@ -458,6 +459,7 @@ def main() -> None:
             sup.stop()
             router.close()
     out["fanout_30hz"] = rows
+    out["load_average_at_end"] = os.getloadavg()
     passing = [r["viewers"] for r in rows if r.get("ok")]
     out["viewers_at_30hz"] = max(passing) if passing else 0
     out["viewers_tested_max"] = max(r["viewers"] for r in rows)
@@ -474,6 +476,8 @@ def main() -> None:
           f"| backbone alone (arbiter, sim, SQLite) |")
     print(f"| HTTP reply p50 (accepted) | {out['http_reply_ms_p50']:.2f} ms | |")
     print(f"| viewers at 30 Hz | {out['viewers_at_30hz']} (tested up to {out['viewers_tested_max']}) | target >= 200 |")
+    print(f"(load average {out['load_average_at_start'][0]:.1f} at the start, {out['load_average_at_end'][0]:.1f} at the end, "
+          f"{os.cpu_count()} CPUs: tail latencies follow the machine's load)")
     RESULTS.mkdir(exist_ok=True)
     tmp_path = RESULTS / "chain.json.tmp"
     tmp_path.write_text(json.dumps(out, indent=1))
