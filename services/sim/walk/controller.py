@@ -17,6 +17,7 @@ from typing import Callable
 
 import numpy as np
 
+from teleolearn.sim.walk.balance import GyroBalance
 from teleolearn.sim.walk.engine import WalkEngine, planar, to_planar
 from teleolearn.sim.walk.params import WalkParams
 from teleolearn.sim.world import NaoWorld
@@ -47,6 +48,8 @@ class MoveToController:
         self.interp = max(1, round(self.p.control_dt / self.p.actuator_dt))
         self.q_index = self.engine.offsets(world.actuator_joints)
         self.replanning = True
+        self.balance = GyroBalance(world, self.p.gyro_pitch, self.p.gyro_roll,
+                                   kp_pitch=self.p.tilt_pitch, kp_roll=self.p.tilt_roll)
 
     def targets(self) -> np.ndarray:
         return self.engine.robot.state.q[self.q_index]
@@ -83,11 +86,15 @@ class MoveToController:
         ctrl = w.data.ctrl
         q_prev = self.targets()
         k = self.interp
+        balance = self.balance.enabled
+        self.balance.reset()
         while e.t < e.t_end:
             e.tick()
             q_new = self.targets()
             for j in range(1, k + 1):
                 ctrl[:] = q_prev + (q_new - q_prev) * (j / k) if k > 1 else q_new
+                if balance:
+                    self.balance.apply(ctrl, self.p.actuator_dt)
                 if on_tick is not None:
                     on_tick(w.time - t0)
                 w.step(self.substeps)

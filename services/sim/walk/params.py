@@ -40,3 +40,8 @@ class WalkParams:
     final_bias_m: float = 0.0048
     final_bias_m_per_rad: float = 0.0045  # ... more when the move turns
     settle_s: float = 0.3
+    # IMU feedback (walk/balance.py): ankle offset (rad) per torso rate (rad/s), filtered; 0 disables
+    gyro_pitch: float = 0.0
+    gyro_roll: float = 0.0
+    tilt_pitch: float = 0.0  # ankle offset (rad) per rad of torso pitch / roll
+    tilt_roll: float = 0.0
