@@ -191,6 +191,7 @@ SEARCH = [  # (label, options of xor_trial)
     ("U(+-0.5), restart every 150", dict(restart=150)),
     ("U(+-0.5), restart every 200", dict(restart=200)),
     ("U(+-0.5), restart every 300", dict(restart=300)),
+    ("U(+-0.5), restart every 400", dict(restart=400)),
     ("U(+-0.5), restart every 500", dict(restart=500)),
 ]
 
@@ -277,7 +278,7 @@ def numpy_irprop(X, Y, w0, epochs, delta0=0.1):
             g[prod < 0] = 0
             w -= np.sign(g) * step
             gprev[...] = g
-    y = 1 / (1 + np.exp(-(1 / (1 + np.exp(-(1 / (1 + np.exp(-(X @ W1.T + b1))) @ W2.T + b2))) @ W3.T + b3)))
+        y = 1 / (1 + np.exp(-(1 / (1 + np.exp(-(1 / (1 + np.exp(-(X @ W1.T + b1))) @ W2.T + b2))) @ W3.T + b3)))
     return float(np.mean((y - Y) ** 2))
 
 
@@ -303,7 +304,7 @@ def torch_irprop(X, Y, w0, epochs, threads):
     return mse
 
 
-def table_nfq(sizes, epochs: int, peak: float) -> list[dict]:
+def table_nfq(sizes, epochs: int, peak: float, max_baseline_s: float = 60.0) -> list[dict]:
     rows = []
     print(f"\nNFQ size: 5-20-20-1 sigmoid, {epochs} epochs full batch iRprop- (delta0 0.1), float32, "
           f"same initial weights for every tool; wall seconds (GFLOP/s = 6 x 561 x N per epoch)")
@@ -329,11 +330,27 @@ def table_nfq(sizes, epochs: int, peak: float) -> list[dict]:
                 runs.append(("torch", th, lambda th=th: results.__setitem__(("torch", th),
                                                                              torch_irprop(X, Y, w0, epochs, th))))
         runs.append(("numpy", 1, lambda: results.__setitem__(("numpy", 1), numpy_irprop(X, Y, w0, epochs))))
+        probe_fns = {("numpy", 1): lambda e: numpy_irprop(X, Y, w0, e)}
+        if torch is not None:
+            for th in (1, 2):
+                probe_fns[("torch", th)] = lambda e, th=th: torch_irprop(X, Y, w0, e, th)
         for tool, th, fn in runs:
-            t, cpu = best_time(fn, reps)
+            measured_epochs = epochs
+            if tool != "rprop_c" and epochs >= 200:
+                # A baseline that would take minutes (torch with 2 threads on a busy machine) is timed
+                # over fewer epochs and scaled: epochs cost the same from first to last.
+                t_probe, _ = best_time(lambda: probe_fns[(tool, th)](20), 1)
+                if t_probe * epochs / 20 > max_baseline_s:
+                    measured_epochs = max(20, int(epochs * max_baseline_s / (t_probe * epochs / 20) / 4))
+            if measured_epochs == epochs:
+                t, cpu = best_time(fn, reps)
+            else:
+                t, cpu = best_time(lambda: probe_fns[(tool, th)](measured_epochs), 1)
+                t, cpu = t * epochs / measured_epochs, cpu * epochs / measured_epochs
             rows.append(dict(n=n, tool=tool, threads=th, precision="float32", epochs=epochs, seconds=t,
-                             cpu_seconds=cpu, gflops=flop / t / 1e9, final_mse=results[(tool, th)],
-                             repeats=reps))
+                             cpu_seconds=cpu, gflops=flop / t / 1e9, final_mse=results.get((tool, th)),
+                             repeats=reps if measured_epochs == epochs else 1,
+                             measured_epochs=measured_epochs))
         # float64 for reference (one thread)
         X64, Y64 = X.astype(np.float64), Y.astype(np.float64)
 
@@ -343,9 +360,10 @@ def table_nfq(sizes, epochs: int, peak: float) -> list[dict]:
 
         t, cpu = best_time(ours64, 1)
         rows.append(dict(n=n, tool="rprop_c", threads=1, precision="float64", epochs=epochs, seconds=t,
-                         cpu_seconds=cpu, gflops=flop / t / 1e9, final_mse=results[("rprop_c64", 1)], repeats=1))
+                         cpu_seconds=cpu, gflops=flop / t / 1e9, final_mse=results[("rprop_c64", 1)], repeats=1,
+                         measured_epochs=epochs))
     # print
-    print(f"{'N':>7} {'tool':8} {'thr':>3} {'prec':8} {'seconds':>8} {'GFLOP/s':>8} {'% peak':>7} "
+    print(f"{'N':>7} {'tool':8} {'thr':>3} {'prec':8} {'seconds':>8} {'GFLOP/s':>8} {'% peak':>7} {'CPU/wall':>8} "
           f"{'final MSE':>10} {'vs torch 1t':>11} {'vs numpy':>9}")
     for r in rows:
         same = {(q["tool"], q["threads"]): q for q in rows if q["n"] == r["n"] and q["precision"] == "float32"}
@@ -353,16 +371,24 @@ def table_nfq(sizes, epochs: int, peak: float) -> list[dict]:
         npy = same.get(("numpy", 1))
         vs_t = f"{tt['seconds'] / r['seconds']:10.1f}x" if tt and r["tool"] == "rprop_c" else ""
         vs_n = f"{npy['seconds'] / r['seconds']:8.1f}x" if npy and r["tool"] == "rprop_c" else ""
-        print(f"{r['n']:7d} {r['tool']:8} {r['threads']:3d} {r['precision']:8} {r['seconds']:8.3f} "
-              f"{r['gflops']:8.1f} {100 * r['gflops'] / peak:6.1f}% {r['final_mse']:10.5f} {vs_t:>11} {vs_n:>9}")
+        mse = f"{r['final_mse']:10.5f}" if r["final_mse"] is not None else f"{'-':>10}"
+        mark = "*" if r.get("measured_epochs", r["epochs"]) != r["epochs"] else " "
+        print(f"{r['n']:7d} {r['tool']:8} {r['threads']:3d} {r['precision']:8} {r['seconds']:8.3f}{mark}"
+              f"{r['gflops']:8.1f} {100 * r['gflops'] / peak:6.1f}% {r['cpu_seconds'] / r['seconds']:8.2f} "
+              f"{mse} {vs_t:>11} {vs_n:>9}")
     for n in sizes:
         same = {(q["tool"], q["threads"]): q for q in rows if q["n"] == n and q["precision"] == "float32"}
         c1, c2 = same[("rprop_c", 1)], same[("rprop_c", 2)]
         msg = f"  N={n}: rprop_c 2 threads / 1 thread speed-up {c1['seconds'] / c2['seconds']:.2f}x"
+        if n < 2048:
+            msg += " (a batch under 32 tiles is one shard: it runs on one thread whatever is asked)"
         if ("torch", 2) in same:
             msg += (f"; vs torch 2 threads {same[('torch', 2)]['seconds'] / c2['seconds']:.1f}x"
                     f"; torch's own 2-thread speed-up {same[('torch', 1)]['seconds'] / same[('torch', 2)]['seconds']:.2f}x")
         print(msg)
+    print("  * timed over fewer epochs and scaled to the full count (the run would have taken minutes).\n"
+          "  CPU/wall: process CPU time over wall time; about 1.0 for a 2-thread run means the second core\n"
+          "  was busy with other work (the machine is shared), so the 2-thread figures then show no speed-up.")
     print("  Issue's single-thread figures on this machine, for comparison: "
           + ", ".join(f"{t} N={n}: {s} s" for (t, n), s in ISSUE_MEASURED.items() if n in sizes))
     return rows
@@ -456,6 +482,13 @@ def main() -> None:
                torch=torch.__version__ if torch is not None else None, quick=quick,
                timestamp=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
 
+    if args.skip_xor and RESULTS.exists():
+        old = json.loads(RESULTS.read_text())
+        for key in ("xor", "xor_search", "xor_thesis_match"):
+            if key in old:
+                out[key] = old[key]
+        out["xor_from"] = old.get("timestamp")
+        print(f"(XOR tables kept from the run of {out['xor_from']})")
     if not args.skip_xor:
         seeds = 100 if quick else 1000
         out["xor"] = table_xor(seeds, 10_000 if quick else 100_000, 10_000 if quick else 100_000)
