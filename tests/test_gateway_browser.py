@@ -4,7 +4,8 @@ Against the real stack (router, sim kinematic fast, learner, arbiter, gateway
 as processes): the page loads, a button press moves the robot on the map,
 an arrow key drives too, a refused command shows its reason, a second
 operator sees who has control, a viewer cannot drive, and when the gateway
-process dies and comes back the page recovers without a reload.
+stream is cut the page says so and resumes it, and when the gateway process
+dies and comes back the page recovers without a reload.
 
 TELEOLEARN_SCREENSHOTS=1 writes docs/img/gateway_phone.png and
 docs/img/gateway_desktop.png (otherwise into the test's tmp folder).
@@ -61,6 +62,12 @@ def test_page_drives_refuses_and_recovers(browser, tmp_path):
         page = ctx.new_page()
         errors = []
         page.on("pageerror", lambda e: errors.append(str(e)))
+        sockets = []  # the page's WebSockets, proxied by Playwright so that the test can cut one
+
+        def proxy(ws):
+            ws.connect_to_server()
+            sockets.append(ws)
+        page.route_web_socket("**/ws?*", proxy)
         page.goto(f"{base}/?token={OP}")
         page.wait_for_selector("#conn[data-state=live]", timeout=10000)
         page.wait_for_function("() => ['sim','arbiter','learner','gateway'].every("
@@ -121,8 +128,16 @@ def test_page_drives_refuses_and_recovers(browser, tmp_path):
         other.context.close()
         watcher.context.close()
 
-        # the connection drops (the gateway process dies) and recovers without a reload
+        # the stream drops (the gateway lives on): the page says so, reconnects and resumes
         step = js(page, "tl.current.step")
+        seq = js(page, "tl.seq")
+        sockets[-1].close(code=4000, reason="cut by the test")
+        page.wait_for_selector("#conn[data-state=lost]", timeout=5000)
+        page.wait_for_selector("#conn[data-state=live]", timeout=10000)
+        assert page.inner_text("#conn") == "live (resumed)" and js(page, "tl.seq") >= seq
+        assert js(page, "tl.current.step") == step and js(page, "tl.reconnects") == 1
+
+        # the connection drops (the gateway process dies) and recovers without a reload
         gw = st.sup.children["gateway"]
         gw.stop()
         page.wait_for_selector("#conn[data-state=lost]", timeout=10000)
@@ -132,7 +147,7 @@ def test_page_drives_refuses_and_recovers(browser, tmp_path):
         gw.start()
         page.wait_for_selector("#conn[data-state=live]", timeout=20000)
         page.wait_for_function(f"() => tl.current.step === {step} && tl.current.who === 'operator'", timeout=10000)
-        assert js(page, "tl.reconnects") >= 1 and page.is_hidden("#banner")
+        assert js(page, "tl.reconnects") >= 2 and page.is_hidden("#banner")
         page.tap("#btn-walk")
         page.wait_for_function(f"() => tl.current.step === {step + 1}", timeout=10000)
         assert not errors, errors
