@@ -3,6 +3,7 @@
 import math
 import time
 
+import pytest
 from stack import Stack
 
 from teleolearn import contract as c
@@ -15,7 +16,7 @@ def test_sim_service_serves_the_walking_nao(tmp_path):
         reset = st.bus.query(st.bus.keys.sim_reset("operator"),
                              c.ResetRequest(pose=(0.5, 0.5, 0.0), ball=(2.0, 0.5)), c.State, timeout=30)
         assert reset.fidelity == "dynamic" and reset.physics
-        assert reset.pose[0] == __import__("pytest").approx(0.5, abs=0.01)
+        assert reset.pose[0] == pytest.approx(0.5, abs=0.01)
         done = st.bus.query(st.bus.keys.sim_act("operator"), c.ActRequest(move=(0.25, 0.0, 0.0), action=0),
                             c.State, timeout=60)
         assert done.fidelity == "dynamic" and done.physics and not done.fallen
