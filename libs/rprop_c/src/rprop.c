@@ -5,6 +5,7 @@
 #include <errno.h>
 #include <math.h>
 #include <pthread.h>
+#include <stdatomic.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -555,6 +556,7 @@ struct grad_job {
     pthread_cond_t go, done;
     long gen;
     int pending, quit, sync_ok;
+    atomic_int next_shard; /* shards are taken dynamically: a descheduled thread does fewer */
 };
 
 static int pick_shards(size_t n_tiles)
@@ -572,8 +574,10 @@ static void run_shards(grad_job *j, int tid)
     worker_t *w = &j->workers[tid];
     const rp_net *net = j->net;
     const size_t nw = net->n_weights;
-    const int n_in = net->sizes[0], n_out = net->sizes[net->n_layers - 1];
-    for (int s = tid; s < j->shards; s += j->nt) {
+    for (;;) {
+        int s = atomic_fetch_add_explicit(&j->next_shard, 1, memory_order_relaxed);
+        if (s >= j->shards)
+            break;
         size_t t0 = j->n_tiles * (size_t)s / (size_t)j->shards;
         size_t t1 = j->n_tiles * (size_t)(s + 1) / (size_t)j->shards;
         if (net->dtype == RP_FLOAT32)
@@ -583,8 +587,6 @@ static void run_shards(grad_job *j, int tid)
             shard_f64(net, net->w, j->Xt, j->Yt, j->n, t0, t1, (double *const *)w->ws.act, w->ws.d0,
                       w->ws.d1, w->ws.Gv, j->sgrad + (size_t)s * nw, &j->serr[s]);
     }
-    (void)n_in;
-    (void)n_out;
 }
 
 static void *worker_main(void *arg)
@@ -636,6 +638,7 @@ static void job_free(grad_job *j)
 static int job_init(grad_job *j, const rp_net *net, const void *X, const void *Y, size_t n, int threads)
 {
     memset(j, 0, sizeof *j);
+    atomic_init(&j->next_shard, 0);
     const size_t es = esize(net), T = TILE_OF(es);
     const int n_in = net->sizes[0], n_out = net->sizes[net->n_layers - 1];
     j->net = net;
@@ -696,6 +699,7 @@ static int job_init(grad_job *j, const rp_net *net, const void *X, const void *Y
 /* One evaluation at the net's current weights: grad = dE/dw, *mse = E. */
 static void job_pass(grad_job *j, double *grad, double *mse)
 {
+    atomic_store_explicit(&j->next_shard, 0, memory_order_relaxed); /* published by the mutex below */
     if (j->nt > 1) {
         pthread_mutex_lock(&j->mu);
         j->pending = j->nt - 1;
