@@ -6,7 +6,7 @@
 #   make sanitize   the C tests under AddressSanitizer + UndefinedBehaviorSanitizer
 #                   (portable and native vector paths)
 #   make portable   build/librprop_portable.so: the reference build the Python tests compare against
-#   make clean
+#   make clean      (also the in-place extension; `make install` at the root rebuilds it)
 
 CC      ?= cc
 BUILD   := build
@@ -66,4 +66,4 @@ sanitize: $(BUILD)/test_san_portable $(if $(NATIVE),$(BUILD)/test_san_native)
 	$(if $(NATIVE),$(SAN_ENV) $(BUILD)/test_san_native)
 
 clean:
-	rm -rf $(BUILD)
+	rm -rf $(BUILD) python/_rprop*.so python/_rprop*.so.tmp python/__pycache__
