@@ -143,7 +143,7 @@ class SimConfig:
     ball_radius_m: float = 0.05
     seed: int = 0
     # dynamic fidelity (MuJoCo NAO): physics step, and the floor's friction drawn at each reset
-    physics_dt: float = 0.005
+    physics_dt: float = 0.0025
     friction: tuple[float, float] = (0.8, 1.1)
 
 

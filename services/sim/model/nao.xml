@@ -4,7 +4,7 @@
      Conventions follow MuJoCo Menagerie: robot here with default classes, scene.xml adds floor, light, ball. -->
 <mujoco model="nao_h25_v5">
   <compiler angle="radian" autolimits="true"/>
-  <option integrator="implicitfast" timestep="0.005"/>
+  <option integrator="implicitfast" timestep="0.0025"/>
   <default>
     <default class="nao">
       <joint damping="0.2" armature="0.005" frictionloss="0.0"/>
@@ -239,6 +239,6 @@
     <jointpos name="RHand_pos" joint="RHand"/>
   </sensor>
   <keyframe>
-    <key name="stand" qpos="-0.0165899 4.08128e-08 0.308866 1 4.93051e-24 2.35878e-25 -4.9068e-17 0 0 -1.38785e-16 -2.28699e-07 -0.588233 0.975901 -0.387668 2.28699e-07 1.38785e-16 -2.28699e-07 -0.588233 0.975901 -0.387668 2.28699e-07 1.45 0.15 -1.2 -0.5 0 0 1.45 -0.15 1.2 0.5 0 0" ctrl="0 0 -1.38785e-16 -2.28699e-07 -0.588233 0.975901 -0.387668 2.28699e-07 -2.28699e-07 -0.588233 0.975901 -0.387668 2.28699e-07 1.45 0.15 -1.2 -0.5 0 0 1.45 -0.15 1.2 0.5 0 0"/>
+    <key name="stand" qpos="-0.0165899 4.08128e-08 0.308866 1 2.42865e-24 2.12567e-24 -5.10641e-17 0 0 -1.44431e-16 -2.28699e-07 -0.588233 0.975901 -0.387668 2.28699e-07 1.44431e-16 -2.28699e-07 -0.588233 0.975901 -0.387668 2.28699e-07 1.45 0.15 -1.2 -0.5 0 0 1.45 -0.15 1.2 0.5 0 0" ctrl="0 0 -1.44431e-16 -2.28699e-07 -0.588233 0.975901 -0.387668 2.28699e-07 -2.28699e-07 -0.588233 0.975901 -0.387668 2.28699e-07 1.45 0.15 -1.2 -0.5 0 0 1.45 -0.15 1.2 0.5 0 0"/>
   </keyframe>
 </mujoco>

@@ -66,7 +66,8 @@ class MoveToController:
     def _bias(self, move) -> np.ndarray:
         # the overshoot is along the final heading, in proportion to the forward part of the move
         b = self.p.final_bias_m + self.p.final_bias_m_per_rad * abs(move[2])
-        return planar(-b * max(0.0, min(1.0, move[0] / 0.05)), 0.0, 0.0)
+        f = max(0.0, min(1.0, move[0] / 0.05))
+        return planar(-b * f, self.p.final_bias_y_per_rad * move[2] * f, 0.0)
 
     def move_to(self, move, on_pose: OnPose | None = None, display_hz: float = 0.0,
                 max_s: float = 15.0, on_tick: Callable[[float], None] | None = None) -> WalkResult:

@@ -37,8 +37,9 @@ class WalkParams:
     replan_max_rad: float = 0.15
     # the last swing foot lands a little beyond its target (momentum; no replan can
     # correct the last step): aim the plan this far short, along the move (m, robot frame)
-    final_bias_m: float = 0.0048
-    final_bias_m_per_rad: float = 0.0045  # ... more when the move turns
+    final_bias_m: float = 0.0067
+    final_bias_m_per_rad: float = 0.0017  # ... more when the move turns
+    final_bias_y_per_rad: float = 0.0015  # and a turn's last step lands a little to the outside
     settle_s: float = 0.3
     # IMU feedback (walk/balance.py): ankle offset (rad) per torso rate (rad/s), filtered; 0 disables
     gyro_pitch: float = 0.0
