@@ -429,6 +429,16 @@ def write_markdown(res: Results, summ: dict, out: Path, figs: dict) -> None:
                      "it had used when capped, or when solved)." if rn else
                      "The operator runs did not reach 100 % test success in most seeds, so there is no ratio.")))
         L.append("")
+    if cs:
+        c0 = cs[0]
+        L.append("**Reading these against the thesis.** The thesis's ≈ 6 episodes is its figure's dashed line, 'after "
+                 "[which] all testing trials were successful; after this border only few uncertainties appeared'. "
+                 f"That is closest to the first episode with 100 % test success here (median "
+                 f"{_f(c0['first_all_success']['median'], 1, caps[0])} for {res.groups[0].title}); the strict "
+                 f"`episodes_to_all_success` (median {_f(c0['episodes_to_all_success']['median'], 1, caps[0])}) counts "
+                 f"every later flicker within the run's {caps[0]} episodes, which the thesis's single run does not "
+                 "report. The thesis's 15 is when its fixed ramp handed every decision to the agent; "
+                 "`independent_from_episode` additionally demands that every later test succeeds.\n")
     L.append("### Steps per test spot after learning (last evaluation, median over seeds) vs the optimal planner\n")
     spots = res.spots
     L.append("| spot | start → ball | optimal | " + " | ".join(f"{g.title} steps | ratio" for g in res.groups) + " |")

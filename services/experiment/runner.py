@@ -108,7 +108,7 @@ def run_stack(profile: str, sets: list[str], seed: int, episodes: int, label: st
             if len(evs) != seen_evals and progress:
                 seen_evals = len(evs)
                 eps = history("episodes")
-                last_ep = eps[-1] if eps else {}
+                last_ep = next((e for e in eps if e["episode"] == evs[-1]["episode"]), {})
                 progress({"label": label, "seed": seed, "episode": len(evs), "episodes": episodes,
                           "mti": last_ep.get("mti", 0.0), "test_cost": evs[-1]["avg_cost"],
                           "success": evs[-1]["success_rate"], "elapsed": time.monotonic() - t0})
