@@ -73,6 +73,13 @@ def test_scripted_operator_over_http_every_accepted_command_is_one_stored_transi
         eps = httpx.get(f"{base}/api/episodes", headers=h).json()["rows"]
         assert len(eps) == EPISODES and sum(e["operator_steps"] for e in eps) == len(accepted)
         assert all(e["mti"] == 0.0 for e in eps)
+        st.wait(lambda: len(st.history("evaluations")) == EPISODES, 30, "the last evaluation")
+        evs = httpx.get(f"{base}/api/evaluations", headers=h).json()["rows"]
+        assert len(evs) == EPISODES and all(0.0 <= e["success_rate"] <= 1.0 for e in evs)
+        runs = httpx.get(f"{base}/api/runs", headers=h).json()["rows"]
+        assert len(runs) == 1 and runs[0]["run_id"] == eps[0]["run_id"]
+        steps = httpx.get(f"{base}/api/episodes/{eps[0]['episode_id']}/steps", headers=h).json()["rows"]
+        assert len(steps) == eps[0]["steps"]
 
 
 def test_walking_409_and_gateway_restart_resumes_the_http_operator(tmp_path):

@@ -19,8 +19,9 @@ RESP = {503: {"model": Problem}, 502: {"model": Problem}}
 async def _rows(request: Request, **q) -> Rows:
     reply = await ask(gw(request).backend.history, c.HistoryQuery(**q))
     if not reply.ok:
-        raise ApiError(404 if "unknown" in reply.error or "not found" in reply.error else 502,
-                       reply.error or "history query failed")
+        err = reply.error or "history query failed"
+        missing = any(w in err for w in ("unknown", "not found", "no run", "no such"))
+        raise ApiError(404 if missing else 502, err)
     return Rows(rows=reply.rows, count=len(reply.rows))
 
 
