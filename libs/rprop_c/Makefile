@@ -20,7 +20,8 @@ NATIVE  := $(shell printf 'int main(void){return 0;}' > $(BUILD).probe.c 2>/dev/
              echo -march=native; rm -f $(BUILD).probe $(BUILD).probe.c)
 FAST    := -O3 -ffp-contract=fast -fno-math-errno $(NATIVE)
 PORTABLE := -O2 -ffp-contract=off
-SAN     := -O1 -g -fno-omit-frame-pointer -fsanitize=address,undefined -fno-sanitize-recover=all
+# -O0: compiles 2-3x faster than -O1 (the kernels are inlined either way); the tests are small.
+SAN     := -O0 -g -fno-omit-frame-pointer -fsanitize=address,undefined -fno-sanitize-recover=all
 SAN_ENV := ASAN_OPTIONS=detect_leaks=1:abort_on_error=0:strict_string_checks=1 \
            UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
 
