@@ -28,6 +28,8 @@ up: install
 
 test: install
 	command -v chromium >/dev/null || (apt-get update && apt-get install -y chromium)
+	test -e /usr/lib/x86_64-linux-gnu/libEGL_mesa.so.0 || test -e /usr/lib/aarch64-linux-gnu/libEGL_mesa.so.0 || \
+	  (apt-get update && apt-get install -y libegl1 libegl-mesa0 libgl1-mesa-dri)
 	$(MAKE) -C libs/rprop_c sanitize
 	$(PY) -m pytest -q $(ARGS)
 

@@ -40,7 +40,8 @@ def js(page, expr):
 @pytest.fixture(scope="module")
 def browser():
     if not os.path.exists(CHROMIUM):
-        pytest.skip("Debian chromium is not installed (make test installs it: apt-get install -y chromium)")
+        # `make test` installs it; without it this test fails rather than silently passing.
+        pytest.fail("Debian chromium is not installed: apt-get install -y chromium (make test does this)")
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as p:

@@ -15,8 +15,8 @@ def render():
 
     try:
         r.render_world(NaoWorld(), "top", 64, 48)
-    except Exception as e:  # no EGL on this machine
-        pytest.skip(f"no offscreen GL: {e}")
+    except Exception as e:  # no EGL on this machine: make test installs libegl1 + Mesa where missing
+        pytest.fail(f"no offscreen GL (apt-get install -y libegl1 libegl-mesa0 libgl1-mesa-dri): {e}")
     return r
 
 
