@@ -279,7 +279,13 @@ def fig_state(res: Results, path: Path, which: str, spot: int) -> dict:
         trial = next(t for t in ev["trials"] if t["spot"] == spot)
         ds, angs = _trial_states(trial)
         steps = np.arange(len(ds))
-        ax1.plot(angs, ds, "-o", ms=3, color="tab:blue")
+        # break the line where the angle wraps from -180 to +180 degrees (the same heading)
+        xa, ya = [angs[0]], [ds[0]]
+        for i in range(1, len(angs)):
+            if abs(angs[i] - angs[i - 1]) > 180:
+                xa.append(np.nan), ya.append(np.nan)
+            xa.append(angs[i]), ya.append(ds[i])
+        ax1.plot(xa, ya, "-o", ms=3, color="tab:blue")
         ax1.plot(angs[0], ds[0], "gs", label="start")
         ax1.add_patch(plt.Rectangle((-res.meta.get("goal_angle_deg", 30), 0), 2 * res.meta.get("goal_angle_deg", 30),
                                     res.meta.get("goal_distance_m", 0.5), color="tab:red", alpha=0.2, label="S+"))
@@ -299,7 +305,9 @@ def fig_state(res: Results, path: Path, which: str, spot: int) -> dict:
                         label=f"thesis: {THESIS['steps_after_learning']} steps after learning")
             ax2.axvline(res.optimal[spot], color="tab:red", ls="-.", lw=1,
                         label=f"optimal planner: {res.optimal[spot]} steps")
-        ax2.legend(fontsize=7, loc="upper right")
+        h1, l1 = ax2.get_legend_handles_labels()
+        h2, l2 = ax2b.get_legend_handles_labels()
+        ax2.legend(h1 + h2, l1 + l2, fontsize=7, loc="upper right")
         verdict = "reached S+" if trial["success"] else "failed (cost cap)"
         info = {"seed": r.seed, "episode": ev["episode"], "spot": spot, "steps": trial["steps"], "success": trial["success"]}
         title = (f"Fig. 6-{4 if which == 'before' else 5}: state {which} learning — {g.title}, seed {r.seed}, "
