@@ -88,19 +88,34 @@ def best_time(fn, repeats: int, cap_s: float = 15.0) -> tuple[float, float]:
 
 # ---- machine peak ------------------------------------------------------------------
 
+def best_thread_cpu(fn, repeats: int) -> float:
+    """Best CPU time of the calling thread over repeats (robust to other work on a shared machine)."""
+    best = float("inf")
+    for _ in range(repeats):
+        c0 = time.thread_time()
+        fn()
+        best = min(best, time.thread_time() - c0)
+    return best
+
+
 def measure_peak(quick: bool) -> dict:
-    size, reps = (512, 3) if quick else (1024, 7)
+    """Single-core float32 matmul peak: best wall time, and best CPU time of the calling thread
+    (one BLAS / intra-op thread computes in the caller), which other work on the machine hardly skews."""
+    size, reps = (512, 3) if quick else (1024, 9)
     a = np.random.default_rng(0).standard_normal((size, size)).astype(np.float32)
     b = np.random.default_rng(1).standard_normal((size, size)).astype(np.float32)
     a @ b
+    flop = 2 * size**3
     t, _ = best_time(lambda: a @ b, reps)
-    out = {"numpy": 2 * size**3 / t / 1e9}
+    out = {"numpy": flop / t / 1e9, "numpy_cpu": flop / best_thread_cpu(lambda: a @ b, reps) / 1e9}
     if torch is not None:
         ta, tb = torch.from_numpy(a), torch.from_numpy(b)
         torch.mm(ta, tb)
         t, _ = best_time(lambda: torch.mm(ta, tb), reps)
-        out["torch"] = 2 * size**3 / t / 1e9
-    out["peak"] = max(out.values())
+        out["torch"] = flop / t / 1e9
+        out["torch_cpu"] = flop / best_thread_cpu(lambda: torch.mm(ta, tb), reps) / 1e9
+    out["peak"] = max(v for k, v in out.items() if not k.endswith("_cpu"))
+    out["peak_cpu"] = max(v for k, v in out.items() if k.endswith("_cpu"))
     return out
 
 
@@ -304,7 +319,7 @@ def torch_irprop(X, Y, w0, epochs, threads):
     return mse
 
 
-def table_nfq(sizes, epochs: int, peak: float, max_baseline_s: float = 60.0) -> list[dict]:
+def table_nfq(sizes, epochs: int, peak: float, max_baseline_s: float = 60.0, peak_cpu: float = 0.0) -> list[dict]:
     rows = []
     print(f"\nNFQ size: 5-20-20-1 sigmoid, {epochs} epochs full batch iRprop- (delta0 0.1), float32, "
           f"same initial weights for every tool; wall seconds (GFLOP/s = 6 x 561 x N per epoch)")
@@ -364,7 +379,8 @@ def table_nfq(sizes, epochs: int, peak: float, max_baseline_s: float = 60.0) -> 
                          measured_epochs=epochs))
     # print
     print(f"{'N':>7} {'tool':8} {'thr':>3} {'prec':8} {'seconds':>8} {'GFLOP/s':>8} {'% peak':>7} {'CPU/wall':>8} "
-          f"{'final MSE':>10} {'vs torch 1t':>11} {'vs numpy':>9}")
+          f"{'final MSE':>10} {'vs torch 1t':>11} {'vs numpy':>9} | {'CPU s':>7} {'GF/CPU-s':>8} {'% cpu pk':>8} "
+          f"{'CPU vs torch':>12}")
     for r in rows:
         same = {(q["tool"], q["threads"]): q for q in rows if q["n"] == r["n"] and q["precision"] == "float32"}
         tt = same.get(("torch", 1))
@@ -373,9 +389,13 @@ def table_nfq(sizes, epochs: int, peak: float, max_baseline_s: float = 60.0) -> 
         vs_n = f"{npy['seconds'] / r['seconds']:8.1f}x" if npy and r["tool"] == "rprop_c" else ""
         mse = f"{r['final_mse']:10.5f}" if r["final_mse"] is not None else f"{'-':>10}"
         mark = "*" if r.get("measured_epochs", r["epochs"]) != r["epochs"] else " "
+        r["gflops_per_cpu_s"] = flops_per_epoch(r["n"]) * r["epochs"] / r["cpu_seconds"] / 1e9
+        vs_tc = (f"{tt['cpu_seconds'] / r['cpu_seconds']:11.1f}x" if tt and r["tool"] == "rprop_c"
+                 and r["threads"] == 1 else "")
+        pk = f"{100 * r['gflops_per_cpu_s'] / peak_cpu:7.1f}%" if peak_cpu and r["threads"] == 1 else ""
         print(f"{r['n']:7d} {r['tool']:8} {r['threads']:3d} {r['precision']:8} {r['seconds']:8.3f}{mark}"
               f"{r['gflops']:8.1f} {100 * r['gflops'] / peak:6.1f}% {r['cpu_seconds'] / r['seconds']:8.2f} "
-              f"{mse} {vs_t:>11} {vs_n:>9}")
+              f"{mse} {vs_t:>11} {vs_n:>9} | {r['cpu_seconds']:7.3f} {r['gflops_per_cpu_s']:8.1f} {pk:>8} {vs_tc:>12}")
     for n in sizes:
         same = {(q["tool"], q["threads"]): q for q in rows if q["n"] == n and q["precision"] == "float32"}
         c1, c2 = same[("rprop_c", 1)], same[("rprop_c", 2)]
@@ -386,6 +406,9 @@ def table_nfq(sizes, epochs: int, peak: float, max_baseline_s: float = 60.0) -> 
             msg += (f"; vs torch 2 threads {same[('torch', 2)]['seconds'] / c2['seconds']:.1f}x"
                     f"; torch's own 2-thread speed-up {same[('torch', 1)]['seconds'] / same[('torch', 2)]['seconds']:.2f}x")
         print(msg)
+    print("  Right of |: the same runs by process CPU time (what the run got of the cores), against the\n"
+          f"  single-thread matmul peak by CPU time ({peak_cpu:.0f} GFLOP/s); on a shared machine these are the\n"
+          "  steadier comparison for one-thread runs.")
     print("  * timed over fewer epochs and scaled to the full count (the run would have taken minutes).\n"
           "  CPU/wall: process CPU time over wall time; about 1.0 for a 2-thread run means the second core\n"
           "  was busy with other work (the machine is shared), so the 2-thread figures then show no speed-up.")
@@ -410,8 +433,9 @@ def table_q(states: int, peak: float) -> list[dict]:
     def add(tool, fn, threads=1, reps=reps, note=""):
         fn()
         t, _ = best_time(fn, reps)
-        rows.append(dict(tool=tool, threads=threads, seconds=t, calls_per_second=1 / t, note=note,
-                         evaluations=states * n_actions))
+        cpu = best_thread_cpu(fn, reps) if threads == 1 else None
+        rows.append(dict(tool=tool, threads=threads, seconds=t, cpu_seconds=cpu, calls_per_second=1 / t,
+                         note=note, evaluations=states * n_actions))
 
     add("rprop_c", lambda: net.q_values(S, 3, threads=1), note="q_values(): builds the inputs + one forward call")
     add("rprop_c_forward", lambda: net.forward(X, threads=1), note="forward() on prebuilt inputs")
@@ -456,10 +480,13 @@ def table_q(states: int, peak: float) -> list[dict]:
     print(f"\nBatched Q evaluation: {n_actions} actions x {states} states = {states * n_actions} forward passes "
           "of 5-20-20-1, float32, per call (best of repeats)")
     torch_t = next((r["seconds"] for r in rows if r["tool"] == "torch"), None)
-    print(f"{'tool':16} {'thr':>3} {'ms/call':>9} {'vs torch':>9}  note")
+    torch_c = next((r["cpu_seconds"] for r in rows if r["tool"] == "torch"), None)
+    print(f"{'tool':16} {'thr':>3} {'ms/call':>9} {'vs torch':>9} {'CPU ms':>8} {'CPU vs torch':>12}  note")
     for r in rows:
         vs = f"{torch_t / r['seconds']:8.1f}x" if torch_t else ""
-        print(f"{r['tool']:16} {r['threads']:3d} {r['seconds'] * 1e3:9.3f} {vs:>9}  {r['note']}")
+        cm = f"{r['cpu_seconds'] * 1e3:8.3f}" if r["cpu_seconds"] else f"{'':8}"
+        vc = f"{torch_c / r['cpu_seconds']:11.1f}x" if torch_c and r["cpu_seconds"] else ""
+        print(f"{r['tool']:16} {r['threads']:3d} {r['seconds'] * 1e3:9.3f} {vs:>9} {cm} {vc:>12}  {r['note']}")
     return rows
 
 
@@ -477,8 +504,10 @@ def main() -> None:
     peak = measure_peak(quick)
     print(f"single-core float32 matmul peak measured now: numpy/OpenBLAS {peak['numpy']:.0f} GFLOP/s"
           + (f", torch {peak['torch']:.0f} GFLOP/s" if "torch" in peak else "")
-          + f" -> peak {peak['peak']:.0f} GFLOP/s (the issue measured 145-150 here)")
-    out = dict(peak_gflops=peak["peak"], peak=peak, build=build_info(), load_average=load[0],
+          + f" -> peak {peak['peak']:.0f} GFLOP/s (the issue measured 145-150 here); by thread CPU time: "
+          + f"numpy {peak['numpy_cpu']:.0f}" + (f", torch {peak['torch_cpu']:.0f}" if "torch_cpu" in peak else "")
+          + f" -> {peak['peak_cpu']:.0f} GFLOP/s")
+    out = dict(peak_gflops=peak["peak"], peak_gflops_cpu=peak["peak_cpu"], peak=peak, build=build_info(), load_average=load[0],
                torch=torch.__version__ if torch is not None else None, quick=quick,
                timestamp=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
 
@@ -508,7 +537,7 @@ def main() -> None:
             print(f"  -> the thesis's 2-2-1 figure is reached by: {describe(cl)}")
 
     sizes = [1000, 10000] if quick else [1000, 10000, 50000]
-    out["nfq"] = table_nfq(sizes, 100 if quick else 1000, peak["peak"])
+    out["nfq"] = table_nfq(sizes, 100 if quick else 1000, peak["peak"], peak_cpu=peak["peak_cpu"])
     out["q_eval"] = table_q(10000, peak["peak"])
 
     # targets of the issue
@@ -520,7 +549,16 @@ def main() -> None:
         tg["vs_torch_1t_at_1000"] = by[(1000, "torch", 1)]["seconds"] / by[(1000, "rprop_c", 1)]["seconds"]
         qt = {r["tool"]: r["seconds"] for r in out["q_eval"] if r["threads"] == 1}
         tg["q_eval_vs_torch"] = qt["torch"] / qt["rprop_c"]
+        q2 = [r["seconds"] for r in out["q_eval"] if r["tool"] == "rprop_c" and r["threads"] == 2]
+        if q2:
+            tg["q_eval_2t_vs_torch"] = qt["torch"] / q2[0]
     tg["fraction_of_peak_at_max_n"] = by[(nmax, "rprop_c", 1)]["gflops"] / peak["peak"]
+    tg["fraction_of_cpu_peak_at_max_n"] = by[(nmax, "rprop_c", 1)]["gflops_per_cpu_s"] / peak["peak_cpu"]
+    if "torch" in peak:
+        tg["vs_torch_1t_cpu_time_at_max_n"] = (by[(nmax, "torch", 1)]["cpu_seconds"]
+                                               / by[(nmax, "rprop_c", 1)]["cpu_seconds"])
+        tg["vs_torch_1t_cpu_time_at_1000"] = (by[(1000, "torch", 1)]["cpu_seconds"]
+                                              / by[(1000, "rprop_c", 1)]["cpu_seconds"])
     tg["two_thread_speedup_at_max_n"] = by[(nmax, "rprop_c", 1)]["seconds"] / by[(nmax, "rprop_c", 2)]["seconds"]
     out["targets"] = tg
     print(f"\nTargets (N={nmax}): " + ", ".join(f"{k} {v:.2f}" for k, v in tg.items())
