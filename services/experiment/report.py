@@ -352,19 +352,35 @@ def fig_paths(res: Results, path: Path) -> dict:
 
 
 def fig_ablations(res: Results, path: Path) -> None:
+    """Small multiples: each setting's test success (median and band) against the in-process default's median."""
     groups = res.ablations
     if not groups:
         return
+    ref = groups[0]
+    ref_curve = stats.curve_bands([[e["success_rate"] for e in sorted(r.evaluations, key=lambda e: e["episode"])]
+                                   for r in ok_runs(ref)])["median"]
     n = len(groups)
-    fig, ax = plt.subplots(figsize=(9, 4.8))
+    cols = min(6, n)
+    rows = (n + cols - 1) // cols
+    fig, axes = plt.subplots(rows, cols, figsize=(2.6 * cols, 2.2 * rows), sharex=True, sharey=True, squeeze=False)
     for i, g in enumerate(groups):
-        _band(ax, [[e["success_rate"] for e in sorted(r.evaluations, key=lambda e: e["episode"])] for r in ok_runs(g)],
-              COLORS[i % len(COLORS)], g.title)
-    ax.set_xlabel("episode")
-    ax.set_ylabel("test success rate")
-    ax.set_ylim(-0.02, 1.05)
-    ax.set_title(f"Ablations ({n} settings, in-process, median and 95 % band over seeds)")
-    ax.legend(fontsize=6, loc="lower right")
+        ax = axes[i // cols][i % cols]
+        b = stats.curve_bands([[e["success_rate"] for e in sorted(r.evaluations, key=lambda e: e["episode"])]
+                               for r in ok_runs(g)])
+        x = np.arange(1, len(b["median"]) + 1)
+        ax.fill_between(x, b["lo"], b["hi"], color="tab:blue", alpha=0.2, lw=0)
+        ax.plot(x, b["median"], color="tab:blue", lw=1.5)
+        if g is not ref:
+            ax.plot(np.arange(1, len(ref_curve) + 1), ref_curve, color="k", lw=0.8, ls="--")
+        ax.set_title(g.title, fontsize=6.5, wrap=True)
+        ax.set_ylim(-0.03, 1.05)
+        ax.tick_params(labelsize=6)
+    for j in range(n, rows * cols):
+        axes[j // cols][j % cols].axis("off")
+    fig.suptitle("Ablations (in-process): test success per episode, median and 95 % band over seeds; "
+                 "dashed: the default's median", fontsize=9)
+    fig.supxlabel("episode", fontsize=8)
+    fig.supylabel("test success rate", fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
