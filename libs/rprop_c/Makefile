@@ -5,6 +5,7 @@
 #   make test       the C tests, fast and portable builds
 #   make sanitize   the C tests under AddressSanitizer + UndefinedBehaviorSanitizer
 #                   (portable and native vector paths)
+#   make tsan       the C tests under ThreadSanitizer (the worker threads' hand-over)
 #   make portable   build/librprop_portable.so: the reference build the Python tests compare against
 #   make clean      (also the in-place extension; `make install` at the root rebuilds it)
 
@@ -25,7 +26,7 @@ SAN     := -O0 -g -fno-omit-frame-pointer -fsanitize=address,undefined -fno-sani
 SAN_ENV := ASAN_OPTIONS=detect_leaks=1:abort_on_error=0:strict_string_checks=1 \
            UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
 
-.PHONY: all test sanitize portable clean
+.PHONY: all test sanitize tsan portable clean
 
 all: $(BUILD)/librprop.a $(BUILD)/librprop.so
 
@@ -65,6 +66,12 @@ test: $(BUILD)/test_fast $(BUILD)/test_portable
 sanitize: $(BUILD)/test_san_portable $(if $(NATIVE),$(BUILD)/test_san_native)
 	$(SAN_ENV) $(BUILD)/test_san_portable
 	$(if $(NATIVE),$(SAN_ENV) $(BUILD)/test_san_native)
+
+$(BUILD)/test_tsan: tests/test_rprop.c $(DEPS) | $(BUILD)
+	$(CC) $(COMMON) -O1 -g -fsanitize=thread $(NATIVE) -DRP_BUILD_FLAGS='"tsan"' tests/test_rprop.c $(SRC) -o $@ -lm
+
+tsan: $(BUILD)/test_tsan
+	TSAN_OPTIONS=halt_on_error=1 $(BUILD)/test_tsan
 
 clean:
 	rm -rf $(BUILD) python/_rprop*.so python/_rprop*.so.tmp python/__pycache__

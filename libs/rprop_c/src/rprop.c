@@ -554,8 +554,10 @@ struct grad_job {
     int started; /* worker threads running (tid 1..started) */
     pthread_mutex_t mu;
     pthread_cond_t go, done;
-    long gen;
-    int pending, quit, sync_ok;
+    atomic_long gen;     /* written under mu, also read while spinning */
+    atomic_int pending;  /* workers still computing this epoch */
+    atomic_int quit;
+    int sync_ok;
     atomic_int next_shard; /* shards are taken dynamically: a descheduled thread does fewer */
 };
 
@@ -589,6 +591,17 @@ static void run_shards(grad_job *j, int tid)
     }
 }
 
+/* Waiting: spin briefly (an epoch's hand-over is usually a few microseconds away),
+ * then block on the condition variable, so an idle worker costs nothing. */
+#define RP_SPIN 2000
+
+static inline void cpu_relax(void)
+{
+#if defined(__x86_64__) || defined(__i386__)
+    __builtin_ia32_pause();
+#endif
+}
+
 static void *worker_main(void *arg)
 {
     worker_t *w = arg;
@@ -596,20 +609,27 @@ static void *worker_main(void *arg)
     long seen = 0;
     fp_enter();
     for (;;) {
+        for (int k = 0; k < RP_SPIN; k++) {
+            if (atomic_load_explicit(&j->gen, memory_order_acquire) != seen ||
+                atomic_load_explicit(&j->quit, memory_order_relaxed))
+                break;
+            cpu_relax();
+        }
         pthread_mutex_lock(&j->mu);
-        while (j->gen == seen && !j->quit)
+        while (atomic_load(&j->gen) == seen && !atomic_load(&j->quit))
             pthread_cond_wait(&j->go, &j->mu);
-        if (j->quit) {
+        if (atomic_load(&j->quit)) {
             pthread_mutex_unlock(&j->mu);
             return NULL;
         }
-        seen = j->gen;
+        seen = atomic_load(&j->gen);
         pthread_mutex_unlock(&j->mu);
         run_shards(j, w->tid);
-        pthread_mutex_lock(&j->mu);
-        if (--j->pending == 0)
+        if (atomic_fetch_sub_explicit(&j->pending, 1, memory_order_acq_rel) == 1) {
+            pthread_mutex_lock(&j->mu);
             pthread_cond_signal(&j->done);
-        pthread_mutex_unlock(&j->mu);
+            pthread_mutex_unlock(&j->mu);
+        }
     }
 }
 
@@ -617,7 +637,7 @@ static void job_free(grad_job *j)
 {
     if (j->sync_ok) {
         pthread_mutex_lock(&j->mu);
-        j->quit = 1;
+        atomic_store(&j->quit, 1);
         pthread_cond_broadcast(&j->go);
         pthread_mutex_unlock(&j->mu);
         for (int k = 1; k <= j->started; k++)
@@ -639,6 +659,9 @@ static int job_init(grad_job *j, const rp_net *net, const void *X, const void *Y
 {
     memset(j, 0, sizeof *j);
     atomic_init(&j->next_shard, 0);
+    atomic_init(&j->gen, 0);
+    atomic_init(&j->pending, 0);
+    atomic_init(&j->quit, 0);
     const size_t es = esize(net), T = TILE_OF(es);
     const int n_in = net->sizes[0], n_out = net->sizes[net->n_layers - 1];
     j->net = net;
@@ -702,17 +725,21 @@ static void job_pass(grad_job *j, double *grad, double *mse)
     atomic_store_explicit(&j->next_shard, 0, memory_order_relaxed); /* published by the mutex below */
     if (j->nt > 1) {
         pthread_mutex_lock(&j->mu);
-        j->pending = j->nt - 1;
-        j->gen++;
+        atomic_store(&j->pending, j->nt - 1);
+        atomic_fetch_add_explicit(&j->gen, 1, memory_order_release);
         pthread_cond_broadcast(&j->go);
         pthread_mutex_unlock(&j->mu);
     }
     run_shards(j, 0);
     if (j->nt > 1) {
-        pthread_mutex_lock(&j->mu);
-        while (j->pending > 0)
-            pthread_cond_wait(&j->done, &j->mu);
-        pthread_mutex_unlock(&j->mu);
+        for (int k = 0; k < RP_SPIN && atomic_load_explicit(&j->pending, memory_order_acquire) > 0; k++)
+            cpu_relax();
+        if (atomic_load_explicit(&j->pending, memory_order_acquire) > 0) {
+            pthread_mutex_lock(&j->mu);
+            while (atomic_load(&j->pending) > 0)
+                pthread_cond_wait(&j->done, &j->mu);
+            pthread_mutex_unlock(&j->mu);
+        }
     }
     const rp_net *net = j->net;
     const size_t nw = net->n_weights;
