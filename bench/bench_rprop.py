@@ -516,7 +516,7 @@ def main() -> None:
         for key in ("xor", "xor_search", "xor_thesis_match"):
             if key in old:
                 out[key] = old[key]
-        out["xor_from"] = old.get("timestamp")
+        out["xor_from"] = old.get("xor_from") or old.get("timestamp")
         print(f"(XOR tables kept from the run of {out['xor_from']})")
     if not args.skip_xor:
         seeds = 100 if quick else 1000
