@@ -25,8 +25,7 @@ def learner_rows(stack: Stack) -> list[tuple]:
         db.close()
 
 
-def assert_store_matches_sim_log(stack: Stack) -> int:
-    """Exactly the transitions the sim executed: same (episode, step, action), no duplicates."""
+def executed_and_stored(stack: Stack) -> tuple[dict, dict, int]:
     executed = {}
     for entry in stack.sim_log("operator"):
         ep, step = entry["tag"].rsplit("/", 1)
@@ -34,10 +33,23 @@ def assert_store_matches_sim_log(stack: Stack) -> int:
         assert key not in executed, f"the sim executed {key} twice"
         executed[key] = entry["action"]
     rows = learner_rows(stack)
-    stored = {(r[1], r[2]): r[3] for r in rows}
-    assert len(stored) == len(rows), "duplicate transitions in the learner's store"
+    return executed, {(r[1], r[2]): r[3] for r in rows}, len(rows)
+
+
+def assert_store_matches_sim_log(stack: Stack) -> int:
+    """Exactly the transitions the sim executed: same (episode, step, action), no duplicates.
+
+    A step that was walking when the run was paused is recorded a moment after the sim logs it,
+    so this waits (bounded) for the store to catch up; a lost transition still fails it.
+    """
+    try:
+        stack.wait(lambda: (lambda e, s, n: e == s)(*executed_and_stored(stack)), 20, "the store to catch up")
+    except TimeoutError:
+        pass  # the assertions below show what differs
+    executed, stored, n_rows = executed_and_stored(stack)
+    assert len(stored) == n_rows, "duplicate transitions in the learner's store"
     assert stored == executed
-    return len(rows)
+    return n_rows
 
 
 def teach(stack: Stack, episodes: int) -> list[dict]:
