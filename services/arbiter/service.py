@@ -348,19 +348,20 @@ class Arbiter:
         if self.rng.random() < ep.share:
             q = self.agent_q(state)
         who = "agent" if q is not None else "operator"
+        with self.cond:
+            # Open the step for commands before anyone hears of it: an operator who answers the
+            # Turn event at once must not be refused.
+            ep.command = None
+            ep.awaiting = "operator" if who == "operator" else "proposal"
+            self.cond.notify_all()
         self.publish(c.Turn(run_id=ep.run_id, episode_id=ep.episode_id, episode=ep.index, step=ep.step, who=who,
                             state=state))
         with self.cond:
-            ep.command = None
             if who == "operator":
-                ep.awaiting = "operator"
-                self.cond.notify_all()
                 self.wait_until(lambda: ep.command is not None or self.reset_requested)
             else:
                 action = int(np.argmin(q))
                 grace = self.cfg.arbiter.proposal_grace_s if self.cfg.sim.pace == "realtime" else 0.0
-                ep.awaiting = "proposal"
-                self.cond.notify_all()
                 self.publish(c.Proposal(run_id=ep.run_id, episode_id=ep.episode_id, episode=ep.index, step=ep.step,
                                         action=action, q=[float(v) for v in q], deadline_s=grace))
                 if grace > 0:
