@@ -892,6 +892,10 @@ int rp_train(rp_net *net, const void *X, const void *Y, size_t n, const rp_train
         memcpy(wprev, w, nw * sizeof(double));
         switch (p.algorithm) {
         case RP_RPROP_PLUS:
+        case RP_IRPROP_PLUS: {
+            /* Rprop+ always takes back the last step of a weight whose gradient changed sign;
+             * iRprop+ only when the error grew. */
+            int backtrack = p.algorithm == RP_RPROP_PLUS || E > Eprev;
             for (size_t k = 0; k < nw; k++) {
                 double prod = g[k] * gprev[k];
                 if (prod > 0) {
@@ -901,27 +905,7 @@ int rp_train(rp_net *net, const void *X, const void *Y, size_t n, const rp_train
                     gprev[k] = g[k];
                 } else if (prod < 0) {
                     delta[k] = dmax(delta[k] * p.eta_minus, p.delta_min);
-                    w[k] -= dwprev[k];
-                    dwprev[k] = 0;
-                    gprev[k] = 0;
-                } else {
-                    dwprev[k] = -sgn(g[k]) * delta[k];
-                    w[k] += dwprev[k];
-                    gprev[k] = g[k];
-                }
-            }
-            break;
-        case RP_IRPROP_PLUS:
-            for (size_t k = 0; k < nw; k++) {
-                double prod = g[k] * gprev[k];
-                if (prod > 0) {
-                    delta[k] = dmin(delta[k] * p.eta_plus, p.delta_max);
-                    dwprev[k] = -sgn(g[k]) * delta[k];
-                    w[k] += dwprev[k];
-                    gprev[k] = g[k];
-                } else if (prod < 0) {
-                    delta[k] = dmax(delta[k] * p.eta_minus, p.delta_min);
-                    if (E > Eprev)
+                    if (backtrack)
                         w[k] -= dwprev[k];
                     dwprev[k] = 0;
                     gprev[k] = 0;
@@ -932,6 +916,7 @@ int rp_train(rp_net *net, const void *X, const void *Y, size_t n, const rp_train
                 }
             }
             break;
+        }
         case RP_RPROP_MINUS:
             for (size_t k = 0; k < nw; k++) {
                 double prod = g[k] * gprev[k];
