@@ -74,3 +74,13 @@ def test_stands_10_s():
     assert not w.fallen()
     fsr = sum(float(w.sensor(f"{s}Fsr{c}")[0]) for s in "LR" for c in ("FL", "FR", "RL", "RR"))
     assert fsr == pytest.approx(9.81 * 5.307, rel=0.05)  # the FSRs carry the robot's weight
+
+
+def test_a_diverged_step_is_logged_not_written_beside_the_user(tmp_path, monkeypatch, caplog):
+    monkeypatch.chdir(tmp_path)
+    w = NaoWorld()
+    w.data.qvel[:] = 1e300
+    with caplog.at_level("WARNING", logger="teleolearn.sim"):
+        w.step(3)
+    assert any("MuJoCo:" in r.getMessage() and "QVEL" in r.getMessage() for r in caplog.records)
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()

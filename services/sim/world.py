@@ -8,6 +8,7 @@ NAOqi's FRAME_ROBOT), torso tilt, contacts, and whether the robot has fallen.
 from __future__ import annotations
 
 import json
+import logging
 import math
 from pathlib import Path
 
@@ -19,6 +20,11 @@ SCENE = MODEL_DIR / "scene.xml"
 STAND = json.loads((MODEL_DIR / "stand.json").read_text())
 
 FALL_TILT_RAD = math.radians(40.0)  # torso tilt beyond this is a fall
+
+log = logging.getLogger("teleolearn.sim")
+# Without a handler MuJoCo appends its warnings (e.g. a diverged step, which the walk already treats as a
+# fall) to MUJOCO_LOG.TXT in whatever directory the process was started from: the sim's log is the place.
+mujoco.set_mju_user_warning(lambda msg: log.warning("MuJoCo: %s", msg))
 
 
 def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
