@@ -31,6 +31,13 @@ Every figure is printed beside its baseline measured in the same run:
    (8 headings) and phase (standing; mid-walk, 1 s into the walk action),
    by bisection on the force; baseline: the same without the ankle strategy.
    ``push_survived_n_min`` is the smallest over directions and phases.
+7. Get-up: falls from the front and from the back (shoved over standing and
+   mid-walk, default floors), the robot's own get-up: ``getup_success_front``
+   / ``_back`` (stood within two attempts) and the median sim seconds from the
+   fall's detection to standing still. Baselines: the same motion with the
+   servos held to the walk's force ranges (the MJCF's), and
+   ``reset_in_place`` (a person stands it up: 0 s). ``--only getup`` runs
+   this alone.
 
 Writes bench/results/sim.json. ``python bench/bench_sim.py --quick`` for a short run.
 """
@@ -220,7 +227,8 @@ def survives_shove(fid: DynamicFidelity, phase: str, heading: float, force: floa
 
 def shove_table(resolution: float = 1.0, params: WalkParams | None = None) -> dict:
     """The largest shove survived per direction and phase (bisection on the force, flat floor, friction 1)."""
-    fid = DynamicFidelity(SimConfig(fidelity="dynamic", friction=(1.0, 1.0), slope_deg_max=0.0), seed=1, params=params)
+    cfg = SimConfig(fidelity="dynamic", friction=(1.0, 1.0), slope_deg_max=0.0, recovery="reset_in_place")
+    fid = DynamicFidelity(cfg, seed=1, params=params)  # survival only: a fall is stood up at once
     out: dict[str, dict[str, float]] = {}
     for phase in ("standing", "walking"):
         out[phase] = {}
@@ -231,6 +239,107 @@ def shove_table(resolution: float = 1.0, params: WalkParams | None = None) -> di
                 lo, hi = (mid, hi) if survives_shove(fid, phase, math.radians(deg), mid) else (lo, mid)
             out[phase][str(deg)] = lo
     return out
+
+
+GETUP_SHOVES = {"standing": (60.0, 0.3), "walking": (120.0, 0.1)}  # N, s
+
+
+def lying_side(world: NaoWorld) -> str:
+    """Ground truth, lying still: the torso's forward axis pointing down is lying on the front, up on the back."""
+    x_axis_z = float(world.data.xmat[world.torso][6])
+    return "front" if x_axis_z < -0.5 else "back" if x_axis_z > 0.5 else "side"
+
+
+def getup_trials(n: int, seed: int, walk_forces: bool = False, strength: float = 1.0) -> dict:
+    """``n`` shoves per direction and phase on the default floors (friction and slope drawn at each reset):
+    from behind (it falls on its front), the front (on its back) or a side, the heading jittered +-30 deg,
+    while standing (60 N for 0.3 s) or 1 s into the walk action (120 N for 0.1 s); the robot gets up as users
+    run it (``sim.recovery = "get_up"``: it waits for the fall to end, then up to two attempts). Success:
+    standing still on its soles; time: sim seconds from the fall's detection to standing still. The baseline
+    (``walk_forces``): the same motion with the servos held to the walk's force ranges (the MJCF's); the margin:
+    at ``strength`` times the stall torque (a gear efficiency below 1)."""
+    fid = DynamicFidelity(SimConfig(fidelity="dynamic"), seed=seed)
+    fid.getup.getup_forces *= strength
+    if walk_forces:
+        fid.getup.getup_forces = fid.world.model.actuator_forcerange.copy()
+    rng = np.random.default_rng(seed)
+    run, seen = fid.getup.run, []
+
+    def recorded(on_tick=None):
+        side = lying_side(fid.world)
+        r = run(on_tick)
+        seen.append({"side": side, "stood": r.stood})
+        return r
+
+    fid.getup.run = recorded
+    rows = []
+    towards = (0.0, math.pi, math.pi / 2, -math.pi / 2)  # falls on its front, back, right side, left side
+    desc = "get-up trials" + (" (walk's forces)" if walk_forces else f" ({strength:.0%} stall)" if strength < 1 else "")
+    for k in tqdm(range(8 * n), desc=desc, mininterval=5):
+        phase = "standing" if (k // 4) % 2 == 0 else "walking"
+        fid.reset(random_pose(rng), (0.0, 0.0))
+        force, secs = GETUP_SHOVES[phase]
+        th = fid.pose[2] + towards[k % 4] + math.radians(float(rng.uniform(-30, 30)))
+        f = (force * math.cos(th), force * math.sin(th), 0.0)
+        seen.clear()
+        if phase == "standing":
+            fid.push(f, secs)
+            fid.check_fall()
+        else:
+            w = fid.world
+
+            def shove(t: float) -> None:
+                w.data.xfrc_applied[w.torso, :3] = f if SHOVE_AT_S <= t < SHOVE_AT_S + secs else 0.0
+
+            fid.act(THESIS[0], on_tick=shove)
+            w.data.xfrc_applied[w.torso, :3] = 0.0
+        if not seen:
+            rows.append({"phase": phase, "side": "did not fall"})
+            continue
+        rows.append({"phase": phase, "side": seen[0]["side"], "friction": round(fid.floor["friction"], 3),
+                     "slope_deg": round(fid.floor["slope_deg"], 2), "attempts": [a["stood"] for a in seen],
+                     "recovered": fid.last_recovery, "seconds": round(fid.last_getup_s, 2)})
+    cols = ("phase", "side", "friction", "slope_deg", "attempts", "recovered", "seconds")
+    return {"protocol": getup_trials.__doc__.replace("\n    ", " "), "by_side": summarise_getups(rows),
+            "trial_columns": cols, "trials": [[r.get(c) for c in cols] for r in rows]}
+
+
+def summarise_getups(rows: list[dict]) -> dict:
+    out = {}
+    for side in ("front", "back", "side"):
+        t = [r for r in rows if r["side"] == side]
+        first = [r for r in t if r["attempts"][0]]
+        up = [r for r in t if r["recovered"] == "get_up"]
+        secs = [r["seconds"] for r in up]
+        out[side] = {"falls": len(t), "stood": len(up), "stood_first_attempt": len(first),
+                     "success_rate": len(up) / len(t) if t else None,
+                     "first_attempt_rate": len(first) / len(t) if t else None,
+                     "seconds_median": float(np.median(secs)) if secs else None,
+                     "seconds_max": float(max(secs)) if secs else None}
+    out["did_not_fall"] = sum(1 for r in rows if r["side"] == "did not fall")
+    return out
+
+
+def print_getups(g: dict) -> None:
+    print("\nget-up after a fall (own motion under physics; the fall's side from ground truth, lying still):")
+    for name, by_side in (("", g["by_side"]), ("baseline, the walk's force ranges: ", g["baseline_walk_forces"])):
+        for side in ("front", "back", "side"):
+            c = by_side[side]
+            if c["falls"]:
+                time = f"time median {c['seconds_median']:.1f} s, max {c['seconds_max']:.1f} s" if c["stood"] else ""
+                print(f"  {name}{side:6} {c['stood']}/{c['falls']} stood ({c['stood_first_attempt']} at the first "
+                      f"attempt); {time}")
+    print("  baseline, sim.recovery = reset_in_place: every fall 'stood' in 0 s (a person puts it back)")
+    for strength, by_side in g["margin_by_strength"].items():
+        print(f"  at {float(strength):.0%} of the stall torque: " + ", ".join(
+            f"{side} {by_side[side]['stood']}/{by_side[side]['falls']}" for side in ("front", "back", "side")))
+
+
+def getup_with_baseline(n: int, seed: int) -> dict:
+    g = getup_trials(n, seed)
+    few = max(1, n // 5)
+    return g | {"baseline_walk_forces": getup_trials(few, seed, walk_forces=True)["by_side"],
+                "margin_by_strength": {str(s): getup_trials(few, seed, strength=s)["by_side"] for s in (0.8, 0.6)}}
 
 
 def forward_speed(seed: int) -> dict:
@@ -305,9 +414,17 @@ def main() -> None:
     ap.add_argument("--actions", type=int, default=1000)
     ap.add_argument("--runs", type=int, default=20, help="runs per move and feedback in the three-way table")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--getups", type=int, default=25, help="falls per side and phase in the get-up trials")
+    ap.add_argument("--only", choices=("getup",), help="run one section and update its keys in sim.json")
     a = ap.parse_args()
     if a.quick:
-        a.actions, a.runs = 100, 4
+        a.actions, a.runs, a.getups = 100, 4, 3
+    if a.only == "getup":
+        getups = getup_with_baseline(a.getups, a.seed)
+        print_getups(getups)
+        previous = json.loads((RESULTS / "sim.json").read_text()) if (RESULTS / "sim.json").exists() else {}
+        write_results(previous | getup_keys(getups))
+        return
     cfg = SimConfig()
     dt = cfg.physics_dt
     print(f"NAO H25 V5 in MuJoCo, dt {dt} s, walk engine placo (IK every 20 ms, actuator targets and the "
@@ -319,10 +436,12 @@ def main() -> None:
     ways = three_way(a.runs, a.seed + 1)
     speed = forward_speed(a.seed)
     kin = kinematic_rate(2.0)
+    getups = getup_with_baseline(a.getups, a.seed)
     shoves = shove_table(4.0 if a.quick else 1.0)
     no_balance = shove_table(4.0 if a.quick else 1.0, WalkParams(ankle_pitch_kp=0.0, ankle_pitch_kd=0.0))
     print_table(closed, phys, phys_wall, ways, speed, kin)
     print_shoves(shoves, no_balance)
+    print_getups(getups)
 
     est = [ways["estimator"][key(m)] for m in THESIS]
     out = {
@@ -359,8 +478,24 @@ def main() -> None:
         "quick": a.quick,
         "load_average": os.getloadavg()[0],
         "machine": f"{platform.machine()} {os.cpu_count()} cpus, {platform.python_version()}",
-        "timestamp": datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
-    }
+        "timestamp": now(),
+    } | getup_keys(getups)
+    write_results(out)
+
+
+def now() -> str:
+    return datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+
+
+def getup_keys(g: dict) -> dict:
+    """The get-up's figures (their own time stamp and load: ``--only getup`` updates them alone)."""
+    f, b = g["by_side"]["front"], g["by_side"]["back"]
+    return {"getup_success_front": f["success_rate"], "getup_success_back": b["success_rate"],
+            "getup_seconds_front_median": f["seconds_median"], "getup_seconds_back_median": b["seconds_median"],
+            "getup": g | {"timestamp": now(), "load_average": os.getloadavg()[0]}}
+
+
+def write_results(out: dict) -> None:
     RESULTS.mkdir(exist_ok=True)
     tmp = RESULTS / "sim.json.tmp"
     tmp.write_text(json.dumps(out, indent=1) + "\n")

@@ -188,6 +188,9 @@ class SimConfig:
     physics_dt: float = 0.0025
     friction: tuple[float, float] = (0.5, 1.2)
     slope_deg_max: float = 3.0
+    # after a fall the dynamic robot gets up by its own motion (get_up), or is stood up where it lies
+    # (reset_in_place: a person puts it back, declared as such in the state)
+    recovery: Literal["get_up", "reset_in_place"] = "get_up"
 
 
 @dataclass

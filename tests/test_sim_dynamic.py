@@ -50,7 +50,8 @@ def test_walks_the_thesis_actions(fid, move):
 
 
 def test_push_over_between_actions_detected_counted_recovered():
-    f = DynamicFidelity(SimConfig(fidelity="dynamic"), seed=2)
+    # the person-stands-it-up option (the robot's own get-up: test_sim_getup.py)
+    f = DynamicFidelity(SimConfig(fidelity="dynamic", recovery="reset_in_place"), seed=2)
     f.reset((1.0, 2.0, -0.5), (0.0, 0.0))
     assert not f.fallen
     assert f.push((0.0, 60.0, 0.0), seconds=0.3)  # shoved sideways: it falls
@@ -67,7 +68,7 @@ def test_push_over_between_actions_detected_counted_recovered():
 
 
 def test_fall_while_walking_is_reported():
-    f = DynamicFidelity(SimConfig(fidelity="dynamic"), seed=3)
+    f = DynamicFidelity(SimConfig(fidelity="dynamic", recovery="reset_in_place"), seed=3)
     f.reset((0.0, 0.0, 0.0), (1.0, 0.0))
 
     def shove(t):

@@ -229,6 +229,7 @@ class State(Message):
     fallen: bool = False
     falls: Count = 0  # falls counted since the sim started
     recovered: Recovery = ""  # how the last fall was recovered
+    getting_up: bool = False  # the robot is getting up after a fall (display-rate states during the action)
     walking: bool = False  # True on display-rate states sent while an action runs
     fidelity: Fidelity
     physics: bool  # False for kinematic: not physics, a motion model

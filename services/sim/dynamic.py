@@ -7,9 +7,11 @@ measured pose) are separate; this module is the Fidelity protocol over them:
 reset, act, falls and their recovery.
 
 Falls are detected (torso tilt beyond 40 degrees, or anything but a sole
-touching the floor), counted, and recovered by a reset to standing at the
-same place and heading — declared as ``recovered="reset_in_place"``, never
-hidden.
+touching the floor), counted, and recovered: by default the robot gets up
+by its own motion under physics (``walk/getup.py``, ``recovered="get_up"``;
+``getting_up`` is true meanwhile); with ``sim.recovery = "reset_in_place"``,
+or when two get-ups in a row fail, it is stood up where its torso lies, same
+heading — declared as ``recovered="reset_in_place"``, never hidden.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from teleolearn.config import SimConfig
 from teleolearn.contract import Move, Pose
 from teleolearn.sim.fidelity import ActResult, OnPose
 from teleolearn.sim.walk.controller import MoveToController
+from teleolearn.sim.walk.getup import GetUp
 from teleolearn.sim.walk.params import WalkParams
 from teleolearn.sim.world import NaoWorld
 from teleolearn.task import wrap_angle
@@ -30,6 +33,7 @@ from teleolearn.task import wrap_angle
 log = logging.getLogger("teleolearn.sim.dynamic")
 
 SETTLE_AFTER_RESET_S = 0.2
+GET_UP_ATTEMPTS = 2  # then a person stands it up (reset_in_place), and says so
 
 
 class DynamicFidelity:
@@ -43,6 +47,11 @@ class DynamicFidelity:
         self.controller = MoveToController(self.world, params=params, seed=int(self.rng.integers(2**31)))
         self._falls = 0
         self.last_recovery = ""
+        self.last_getup_s = 0.0  # sim seconds the last recovery took
+        self.getting_up = False  # a get-up is running (the service publishes it)
+        c = self.controller
+        self.getup = GetUp(self.world, c.tick, lambda: c.estimator.pitch_roll()[0], lambda: c.estimator.rate,
+                           c.p.actuator_dt)
         self.reset((0.0, 0.0, 0.0), (1.0, 0.0))
 
     # ------------------------------------------------------------ protocol
@@ -69,12 +78,17 @@ class DynamicFidelity:
 
     def act(self, move: Move, on_pose: OnPose | None = None, on_tick=None) -> ActResult:
         self.controller.halt.clear()  # a halt stops the action in progress, not a later one
-        pre = self.check_fall()  # knocked over between actions: recover first, and say so
         hz = self.cfg.display_hz if on_pose is not None else 0.0
-        r = self.controller.move_to(tuple(float(v) for v in move), on_pose, hz, on_tick=on_tick)
-        fell = r.fell and self.check_fall(f"during moveTo{tuple(round(float(v), 3) for v in move)}")
+        t_act = self.world.time
+        # display poses carry the time since the action began, a get-up's included
+        shown = (lambda pose, _t: on_pose(pose, self.world.time - t_act)) if on_pose is not None else None
+        pre = self.check_fall(on_pose=shown)  # knocked over between actions: recover first, and say so
+        spent = self.last_getup_s if pre else 0.0
+        r = self.controller.move_to(tuple(float(v) for v in move), shown, hz, on_tick=on_tick)
+        fell = r.fell and self.check_fall(f"during moveTo{tuple(round(float(v), 3) for v in move)}", shown)
+        spent += self.last_getup_s if fell else 0.0
         recovered = self.last_recovery if (fell or pre) else ""
-        return ActResult(pose=self.pose, duration=r.duration, fell=fell or pre, recovered=recovered,
+        return ActResult(pose=self.pose, duration=r.duration + spent, fell=fell or pre, recovered=recovered,
                          halted=r.halted)
 
     def request_halt(self) -> None:
@@ -82,21 +96,55 @@ class DynamicFidelity:
         ``act`` then returns early, marked ``halted``."""
         self.controller.halt.set()
 
-    def check_fall(self, when: str = "between actions") -> bool:
+    def check_fall(self, when: str = "between actions", on_pose: OnPose | None = None) -> bool:
         """Detect a fall, count it and recover; True if the robot had fallen."""
         if not self.world.fallen():
             return False
         self._falls += 1
-        how = self.recover()
-        log.warning("dynamic: the robot fell %s (fall %d); recovered: %s", when, self._falls, how)
+        how = self.recover(on_pose)
+        log.warning("dynamic: the robot fell %s (fall %d); recovered: %s in %.1f s", when, self._falls, how,
+                    self.last_getup_s)
         return True
 
-    def recover(self) -> str:
-        """Stand the robot up where it lies: same place (torso over the floor), same heading."""
-        x, y, th = self.world.torso_pose()
-        self._stand_at((x, y, th), None)
-        self.last_recovery = "reset_in_place"
+    def recover(self, on_pose: OnPose | None = None) -> str:
+        """Get up (``sim.recovery = "get_up"``), or stand the robot up where it lies; says which."""
+        self.last_getup_s = 0.0
+        if self.cfg.recovery == "get_up" and self.get_up(on_pose):
+            self.last_recovery = "get_up"
+        else:
+            x, y, th = self.world.torso_pose()  # a person stands it up: same place, same heading
+            self._stand_at((x, y, th), None)
+            self.last_recovery = "reset_in_place"
         return self.last_recovery
+
+    def get_up(self, on_pose: OnPose | None = None) -> bool:
+        """The robot's own get-up (up to ``GET_UP_ATTEMPTS``); True if it stands; ``last_getup_s`` the sim
+        seconds it took. Its odometry cannot follow a roll on the floor: it keeps its heading (gyro) and the
+        position it believed before the fall."""
+        x, y, _ = self.controller.estimator.pose()
+        hz = self.cfg.display_hz if on_pose is not None else 0.0
+        frame = [1.0 / hz if hz > 0 else math.inf]
+
+        def display(t: float) -> None:
+            t += self.last_getup_s  # over every attempt
+            if t >= frame[0]:
+                frame[0] += 1.0 / hz
+                on_pose(self.pose, t)
+
+        self.getting_up = True
+        try:
+            for _ in range(GET_UP_ATTEMPTS):
+                r = self.getup.run(display if hz > 0 else None)
+                self.last_getup_s += r.seconds
+                if r.stood:
+                    break
+            else:
+                return False
+        finally:
+            self.getting_up = False
+        self.controller.hold_stand()
+        self.controller.estimator.reset((x, y, self.controller.estimator.pose()[2]))
+        return True
 
     @property
     def pose(self) -> Pose:

@@ -81,6 +81,18 @@ def render_world(world: NaoWorld, camera: str = "top", width: int = 320, height:
     return r.render().copy()
 
 
+def render_view(world: NaoWorld, lookat: tuple[float, float, float], azimuth_deg: float, elevation_deg: float = -12.0,
+                distance: float = 0.9, width: int = 320, height: int = 240) -> np.ndarray:
+    """An RGB array from a free camera looking at ``lookat`` (the docs' pictures)."""
+    cam = mujoco.MjvCamera()
+    cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+    cam.lookat[:] = lookat
+    cam.azimuth, cam.elevation, cam.distance = azimuth_deg, elevation_deg, distance
+    r = _renderer(world, width, height)
+    r.update_scene(world.data, camera=cam)
+    return r.render().copy()
+
+
 def to_png(rgb: np.ndarray, compress_level: int = 6) -> bytes:
     from PIL import Image
 

@@ -80,6 +80,7 @@ class Robot:
         return c.State(
             robot=self.name, seq=seq, t=self.t, pose=tuple(pose), ball=tuple(ball), distance=d, angle=a,
             fallen=bool(fell), falls=int(self.fidelity.falls), recovered=recovered, walking=walking,
+            getting_up=bool(getattr(self.fidelity, "getting_up", False)),
             fidelity=self.fidelity.name, physics=self.fidelity.physics, duration=self.duration, tag=self.tag,
             world=self.world_id, halted=self.halted and not walking,
         )

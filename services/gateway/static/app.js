@@ -488,7 +488,7 @@ function renderBall() {
   const a = deg(st.angle);
   const side = Math.abs(a) < 3 ? "straight ahead" : (a > 0 ? `${a}° to the left` : `${-a}° to the right`);
   const goal = tl.info && st.distance <= tl.info.goal_distance_m && Math.abs(a) < tl.info.goal_angle_deg;
-  el.innerHTML = `Ball <b>${st.distance.toFixed(2)} m</b> ${side}` + (goal ? " — at the goal" : "") + (st.fallen ? " — FALLEN" : "");
+  el.innerHTML = `Ball <b>${st.distance.toFixed(2)} m</b> ${side}` + (goal ? " — at the goal" : "") + (st.getting_up ? " — getting up" : st.fallen ? " — FALLEN" : "");
 }
 function renderStats() {
   const cur = tl.current || {}, st = tl.status || {};
