@@ -17,11 +17,12 @@ they saturate at their stall torque (2.15 N·m) with the hand 0.22 m from the sh
 
 The search draws every keyframe's joint targets and duration around the current mean, plays each candidate
 from lying states made by real falls (shoves standing and mid-walk, heading jittered, on the default varied
-floors) and keeps the best. Objective: ends upright and still on the soles (``score``; for the roll: ends lying
+floors; for the front also falls onto the back followed by the roll, and each state at full and at 80 % of the
+stall torque) and keeps the best. Objective: ends upright and still on the soles (``score``; for the roll: ends lying
 on the front, ``score_roll``). The result is written
 to ``services/sim/data/nao/getup.json``, which ``teleolearn.sim.walk.getup`` plays.
 
-    nice -n 19 python -m teleolearn_tools.getup_search --side front   # then --side roll (minutes each)
+    nice -n 19 python -m teleolearn_tools.getup_search --side roll   # then --side front (minutes each)
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ import json
 import math
 import os
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import mujoco
 import numpy as np
@@ -75,8 +76,8 @@ def design(side: str) -> list[tuple[float, dict[str, float]]]:
 
 
 # the settings of the searches that made data/nao/getup.json (with --seed 0 and --population 20)
-SETTINGS = {"front": {"falls": 10, "iterations": 5, "sigma": 0.15, "fixed": 3},
-            "roll": {"falls": 8, "iterations": 8, "sigma": 0.25, "fixed": 0}}
+SETTINGS = {"front": {"falls": 6, "rolled": 4, "strengths": "1.0,0.8", "iterations": 6, "sigma": 0.15, "fixed": 3},
+            "roll": {"falls": 8, "rolled": 0, "strengths": "1.0", "iterations": 8, "sigma": 0.25, "fixed": 0}}
 
 SHOVES = {"standing": (60.0, 0.3), "walking": (120.0, 0.1)}  # N, s (as the bench's get-up trials)
 SIDE_TOWARDS = {"front": 0.0, "back": math.pi, "roll": math.pi}  # shoved from behind: on its front; from the front: on its back
@@ -89,6 +90,7 @@ class Lying:
     friction: np.ndarray
     floor_quat: np.ndarray
     floor_pos: np.ndarray
+    strength: float = 1.0  # the servos' torque limit while it gets up, times the stall torque
 
 
 STANCE_JOINTS = ("HipYawPitch", "HipRoll", "HipPitch", "KneePitch", "AnklePitch", "AnkleRoll", "ShoulderPitch",
@@ -173,11 +175,28 @@ def lying_states(side: str, n: int, seed: int) -> tuple[DynamicFidelity, list[Ly
     return fid, out
 
 
+def rolled_states(fid: DynamicFidelity, n: int, seed: int) -> list[Lying]:
+    """``n`` falls onto the back, then the roll of ``data/nao/getup.json``: lying on the front as the back's
+    get-up continues from there (those that did not turn over are left out)."""
+    _, on_back = lying_states("back", n, seed + 1)
+    out, w = [], fid.world
+    for s in on_back:
+        restore(fid, s)
+        score_roll(fid, [(k.seconds, k.joints) for k in getup.sequence("roll")])
+        if float(w.data.xmat[w.torso][6]) < -0.8:
+            d = mujoco.MjData(w.model)
+            mujoco.mj_copyData(d, w.model, w.data)
+            out.append(Lying(d, s.friction, s.floor_quat, s.floor_pos))
+    return out
+
+
 def restore(fid: DynamicFidelity, s: Lying) -> None:
     m = fid.world.model
     m.geom_friction[:], m.geom_quat[:], m.geom_pos[:] = s.friction, s.floor_quat, s.floor_pos
     mujoco.mj_copyData(fid.world.data, m, s.data)
     mujoco.mj_forward(m, fid.world.data)
+    stall = getup.stall_torques(fid.world.actuator_joints)
+    fid.getup.getup_forces = np.stack([-stall, stall], axis=1) * s.strength
 
 
 def score(fid: DynamicFidelity, keyframes: list[tuple[float, dict[str, float]]]) -> tuple[float, bool]:
@@ -309,6 +328,8 @@ def main() -> None:
     ap.add_argument("--side", choices=("front", "roll"),
                     help="front: the get-up from the front; roll: from the back onto the front")
     ap.add_argument("--falls", type=int, help="lying states the candidates are scored on")
+    ap.add_argument("--rolled", type=int, help="and (front) lying on the front after the roll from the back")
+    ap.add_argument("--strengths", help="the torque limits each state is scored at, times the stall torque")
     ap.add_argument("--iterations", type=int)
     ap.add_argument("--population", type=int, default=20)
     ap.add_argument("--elite", type=int, default=5)
@@ -326,12 +347,15 @@ def main() -> None:
         if getattr(a, k) is None:
             setattr(a, k, v)
     fid, states = lying_states("back" if a.side == "roll" else a.side, a.falls, a.seed)
+    states += rolled_states(fid, a.rolled, a.seed) if a.rolled else []
+    states = [replace(s, strength=float(k)) for k in a.strengths.split(",") for s in states]
     start = design(a.side) if a.start == "design" else [(k.seconds, dict(k.joints)) for k in getup.sequence(a.side)]
     (value, stood), kf = cem(fid, states, a.side, start, a.iterations, a.population, a.elite, a.sigma, a.seed, a.fixed)
     print(f"best: score {value:.2f}, stood {stood}/{len(states)}")
-    write(a.side, within_limits(kf, fid.world), {"seed": a.seed, "falls": a.falls, "iterations": a.iterations, "population": a.population,
-                       "elite": a.elite, "sigma": a.sigma, "fixed": a.fixed, "start": a.start, "score": round(value, 3),
-                       "stood": f"{stood}/{len(states)}"})
+    write(a.side, within_limits(kf, fid.world), {
+        "seed": a.seed, "falls": a.falls, "rolled": a.rolled, "strengths": a.strengths, "iterations": a.iterations,
+        "population": a.population, "elite": a.elite, "sigma": a.sigma, "fixed": a.fixed, "start": a.start,
+        "score": round(value, 3), "stood": f"{stood}/{len(states)}"})
 
 
 if __name__ == "__main__":

@@ -25,12 +25,14 @@ over the feet. Then we tuned them under physics with the cross-entropy
 method over the keyframes' joint targets and durations: the objective is to
 end upright (tilt < 15 deg) and still on the soles (for the roll: lying on
 the front), from lying states made by real falls (shoves standing and
-mid-walk, heading jittered, on the default varied floors). Search seed 0;
-the front searched 5 iterations of 20 candidates on 10 falls, the roll 8 on
-8. ``tools/getup_search.py`` holds the design and the searches;
-``python -m teleolearn_tools.getup_search --side front`` (then ``--side
-roll``) regenerates ``data/nao/getup.json``, which records each search's
-settings.
+mid-walk, heading jittered, on the default varied floors). Search seed 0:
+the roll searched 8 iterations of 20 candidates on 8 falls; the front 6
+iterations of 20 on 6 falls onto the front and 4 onto the back followed by
+the roll, each scored at the stall torque and at 80 % of it (a gear
+efficiency below 1). ``tools/getup_search.py`` holds the design and the
+searches; ``python -m teleolearn_tools.getup_search --side roll`` (then
+``--side front``, which starts from the roll's end) regenerates
+``data/nao/getup.json``, which records each search's settings.
 
 **Torque.** While it gets up the servos may give their motors' stall
 torque through the gears (``data/nao/motors.json``, from the NAO
