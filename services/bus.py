@@ -135,6 +135,33 @@ class QueryFailed(RuntimeError):
         self.code = code
 
 
+class SentQuery:
+    """A query on its way: ``reply()`` blocks until its first valid reply (or raises QueryFailed)."""
+
+    def __init__(self, bus: "Bus", key: str, expected: tuple, timeout: float, replies):
+        self.bus, self.key, self.expected, self.timeout, self.replies = bus, key, expected, timeout, replies
+
+    def reply(self) -> c.Message:
+        errors, malformed = [], False
+        for reply in self.replies:
+            if reply.ok is None:
+                errors.append(str(reply.err.payload.to_string()) if reply.err else "error")
+                continue
+            try:
+                out = c.decode(payload_bytes(reply.ok.payload, c.max_bytes(*self.expected)),
+                               *(self.expected + (c.ErrorReply,)) if self.expected else ())
+            except c.ContractError as e:
+                self.bus._reject(self.key, e)
+                errors.append(str(e))
+                malformed = True
+                continue
+            if isinstance(out, c.ErrorReply):
+                raise QueryFailed(f"{self.key}: {out.error}", out.code)
+            return out
+        why = f"{self.key}: no reply within {self.timeout:.1f} s" + (f" ({'; '.join(errors)})" if errors else "")
+        raise QueryFailed(why, "internal" if malformed else "unavailable")
+
+
 class Stopped(Exception):
     """Asked to stop before the session could open (e.g. while no router was reachable)."""
 
@@ -268,26 +295,14 @@ class Bus:
 
     def query(self, key: str, msg: c.Message, *expected: type[c.Message], timeout: float | None = None) -> c.Message:
         """Send one query and return the first valid reply (ErrorReply raises QueryFailed)."""
+        return self.send_query(key, msg, *expected, timeout=timeout).reply()
+
+    def send_query(self, key: str, msg: c.Message, *expected: type[c.Message],
+                   timeout: float | None = None) -> "SentQuery":
+        """Send one query now; its ``reply()`` waits for the answer (as ``query`` does) later, on any thread."""
         timeout = self.cfg.query_timeout_s if timeout is None else timeout
         replies = self.session.get(key, payload=c.encode(msg), timeout=timeout, target=QUERY_TARGET)
-        errors, malformed = [], False
-        for reply in replies:
-            if reply.ok is None:
-                errors.append(str(reply.err.payload.to_string()) if reply.err else "error")
-                continue
-            try:
-                out = c.decode(payload_bytes(reply.ok.payload, c.max_bytes(*expected)),
-                               *(expected + (c.ErrorReply,)) if expected else ())
-            except c.ContractError as e:
-                self._reject(key, e)
-                errors.append(str(e))
-                malformed = True
-                continue
-            if isinstance(out, c.ErrorReply):
-                raise QueryFailed(f"{key}: {out.error}", out.code)
-            return out
-        raise QueryFailed(f"{key}: no reply within {timeout:.1f} s" + (f" ({'; '.join(errors)})" if errors else ""),
-                          "internal" if malformed else "unavailable")
+        return SentQuery(self, key, expected, timeout, replies)
 
     async def query_async(self, key: str, msg: c.Message, *expected: type[c.Message],
                           timeout: float | None = None) -> c.Message:

@@ -14,6 +14,7 @@ import numpy as np
 
 from teleolearn import contract as c
 from teleolearn.arbiter import core
+from teleolearn.bus import SentQuery
 from teleolearn.task import evaluation_spots
 
 if TYPE_CHECKING:
@@ -38,6 +39,7 @@ class RobotLoop:
         self.reset_requested = False
         self.reopen_requested = False
         self.last_decided_by = ""
+        self.sent_act: tuple[str, SentQuery] | None = None  # (tag, the act on its way), set at commit
         self.rng = np.random.default_rng(seed)
         self.threads = [threading.Thread(target=self.loop, name=f"episodes-{robot}", daemon=True),
                         threading.Thread(target=self.evaluator, name=f"evaluator-{robot}", daemon=True)]
@@ -143,8 +145,9 @@ class RobotLoop:
             with self.a.cond:
                 self.wait_for_decision(ep)
         d = ep.start_walk()
+        sent, self.sent_act = self.sent_act, None
         try:
-            state2 = self.a.execute(self.robot, d.action, d.tag, ep.world)
+            state2 = self.a.execute(self.robot, d.action, d.tag, ep.world, sent[1] if sent and sent[0] == d.tag else None)
         except SimRefused as e:
             return ep.abandon(str(e))
         return self.record(ep, state2)
@@ -223,9 +226,12 @@ class RobotLoop:
         return result
 
     def commit(self, d: core.Decision) -> None:
-        """With the lock held: the decision on disk first, then it counts (and is announced)."""
+        """With the lock held: the decision on disk first, then the walk is sent, then it counts (and is
+        announced). The act goes out from the committing thread (an operator's command: Zenoh's) rather
+        than after this robot's thread has woken: the walk is what the operator waits for."""
         a, ep = self.a, self.ep
         a.store.save_decision(d)
+        self.sent_act = (d.tag, a.send_act(self.robot, d.action, d.tag))
         if d.decided_by == "override":
             a.schedule.after_override()
             ep.share = a.schedule.for_episode(ep.index)

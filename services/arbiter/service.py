@@ -25,7 +25,7 @@ from teleolearn import seeding
 from teleolearn.arbiter import core
 from teleolearn.arbiter.robot import Aborted, RobotLoop, SimRefused
 from teleolearn.arbiter.store import ArbiterStore
-from teleolearn.bus import Bus, QueryFailed
+from teleolearn.bus import Bus, QueryFailed, SentQuery
 from teleolearn.config import Config
 from teleolearn.qnet import QNetwork
 from teleolearn.service_main import run_service
@@ -343,18 +343,23 @@ class Arbiter:
                     self.wait_until(self.sim_up)
                 self.stop.wait(0.5)
 
-    def execute(self, robot: str, action: int, tag: str, world: str) -> c.State:
+    def send_act(self, robot: str, action: int, tag: str) -> SentQuery:
+        msg = c.ActRequest(move=self.cfg.task.actions[action], action=action, tag=tag)
+        return self.bus.send_query(self.keys.sim_act(robot), msg, c.State,
+                                   timeout=max(60.0, self.cfg.bus.query_timeout_s))
+
+    def execute(self, robot: str, action: int, tag: str, world: str, sent: SentQuery | None = None) -> c.State:
         """Walk one action exactly once, even if the reply was lost (the sim's state names its last tag).
 
-        If the sim's world changed meanwhile (it restarted), the new world's state is returned as it
-        is: the caller sees the world change and does not record the step.
+        ``sent``: this act, already on its way (``send_act``). If the sim's world changed meanwhile (it
+        restarted), the new world's state is returned as it is: the caller sees the world change and does
+        not record the step.
         """
-        msg = c.ActRequest(move=self.cfg.task.actions[action], action=action, tag=tag)
         while True:
             try:
-                return self.bus.query(self.keys.sim_act(robot), msg, c.State,
-                                      timeout=max(60.0, self.cfg.bus.query_timeout_s))
+                return (sent or self.send_act(robot, action, tag)).reply()
             except QueryFailed as e:
+                sent = None
                 if self.stop.is_set():
                     raise Aborted() from None
                 log.warning("act %s failed (%s); checking the sim", tag, e)
