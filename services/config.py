@@ -107,8 +107,9 @@ class LearnerConfig:
     # (keeps the eq. 6.1 max-targets from feeding on the network's own extrapolation).
     q_clip: bool = False
     # Riedmiller's hint-to-goal heuristic: this many artificial states inside S+, every action target goal_cost.
-    # Default 50: measured by `make experiment` (docs/report-example/): with it every seed solves every test spot
-    # within 30 episodes (10/10 seeds, in-process sweep), without it 2/10; the thesis does not use it.
+    # On the stabilised default it no longer changes the headline (docs/report-full, 10 seeds, in-process: every
+    # later evaluation succeeds from 5 [1.4-14.4] without it, 5.5 [2-12] with it), but without it the largest
+    # training target grows to 3.4e4 against 2.8: kept for that. The thesis does not use it.
     hint_to_goal: int = 50
     # NFQ iterations per training cycle (one cycle after each episode); the thesis does one. Each iteration
     # propagates costs one step further back from the goal.
@@ -119,6 +120,10 @@ class LearnerConfig:
     # 5.5 [2-12] (10/10 seeds), independent from 6.5, 14 pass/fail flips over all seeds; the single network
     # (the previous default) 27 [14-31] (8/10), 27.5, 84 flips. Alone, the gate gave 9-11, the ensemble 18.5,
     # the margin 22, averaging over cycles 22.5; weight decay, early stopping and clipped targets did not help.
+    # Each piece taken out of this default (docs/report-full's ablations, the same 10 seeds): no gate 15.5,
+    # one network 8, no margin 7.5; adding averaging over 5 cycles 5.5, weight decay 6.5, early stopping 6.
+    # Clipping (q_clip) on this default: 4 [1.2-12.1], earlier on 6 of the 10 seeds, later on 1 — promising,
+    # not adopted: 10 seeds, and not yet run through the stack.
     ensemble: int = 5  # networks trained per cycle (one C call, a thread per network); Q is their mean
     ensemble_budget: int = 5000  # at most this many patterns x networks per cycle (fewer networks on more data); 0: no cap
     average_cycles: int = 1  # the acting Q is the mean over the last this-many cycles' networks (targets: the newest)
