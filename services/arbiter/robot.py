@@ -80,6 +80,9 @@ class RobotLoop:
         if ep is None:
             return
         with self.a.cond:
+            # A schedule change that landed while the episode was being set up (the sim's reset or snapshot)
+            # found no episode here to apply to: its share is taken now, when set_schedule can first see it.
+            ep.share = self.a.schedule.for_episode(ep.index)
             self.ep = ep
         if ep.step == 0 and ep.phase == "closed":
             self.publish(c.EpisodeStart(robot=self.robot, run_id=run_id, episode_id=ep.episode_id, episode=ep.index,
