@@ -104,8 +104,13 @@ class LearnerConfig:
     operator_goal_other_target: Literal["step_cost_plus_max", "max"] = "step_cost_plus_max"
     modified_targets: bool = True  # eq. 6.1; False = plain NFQ targets
     # Clip the Q(s', .) used in targets to [0, step_cost / (1 - gamma)], the range a discounted cost can take
-    # (keeps the eq. 6.1 max-targets from feeding on the network's own extrapolation).
-    q_clip: bool = False
+    # (keeps the eq. 6.1 max-targets from feeding on the network's own extrapolation). Default since
+    # 2026-12-15, on the stabilised default below, 10 seeds x 30 episodes, paired by seed: through the stack
+    # every later evaluation succeeds from episode 2 [1-10] against 5.5 [1-19] without it (earlier on 5
+    # seeds, later on 1), independent from 4 against 6.5, steps 1.12x the optimum against 1.24x, operator
+    # decisions until independence 30 against 36.5; in-process 4 against 5.5 (earlier on 6, later on 1).
+    # Free at training time. The thesis does not clip.
+    q_clip: bool = True
     # Riedmiller's hint-to-goal heuristic: this many artificial states inside S+, every action target goal_cost.
     # On the stabilised default it no longer changes the headline (docs/report-full, 10 seeds, in-process: every
     # later evaluation succeeds from 5 [1.4-14.4] without it, 5.5 [2-12] with it), but without it the largest
@@ -122,8 +127,8 @@ class LearnerConfig:
     # the margin 22, averaging over cycles 22.5; weight decay, early stopping and clipped targets did not help.
     # Each piece taken out of this default (docs/report-full's ablations, the same 10 seeds): no gate 15.5,
     # one network 8, no margin 7.5; adding averaging over 5 cycles 5.5, weight decay 6.5, early stopping 6.
-    # Clipping (q_clip) on this default: 4 [1.2-12.1], earlier on 6 of the 10 seeds, later on 1 — promising,
-    # not adopted: 10 seeds, and not yet run through the stack.
+    # Clipping (q_clip, above) on this default: 4 [1.2-12.1], earlier on 6 of the 10 seeds, later on 1 — and
+    # through the stack 2 against 5.5: adopted.
     ensemble: int = 5  # networks trained per cycle (one C call, a thread per network); Q is their mean
     ensemble_budget: int = 5000  # at most this many patterns x networks per cycle (fewer networks on more data); 0: no cap
     average_cycles: int = 1  # the acting Q is the mean over the last this-many cycles' networks (targets: the newest)

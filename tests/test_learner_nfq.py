@@ -136,7 +136,8 @@ def test_cycle_settings_shape_the_result():
     q3, st3 = nfq.train_cycle(smp, None, ens, TASK, 0)
     assert len(q3.nets) == 3 and q3.net.dtype == np.float32
     assert len({m.weights.tobytes() for m in q3.nets}) == 3  # different initialisations
-    q3b, _ = nfq.train_cycle(smp, q3, LearnerConfig(epochs=60, ensemble=3, ensemble_budget=0, average_cycles=2), TASK, 1)
+    q3b, _ = nfq.train_cycle(smp, q3, LearnerConfig(epochs=60, ensemble=3, ensemble_budget=0, average_cycles=2,
+                                                  gate_starts=0), TASK, 1)  # the gate would judge the candidate
     assert len(q3b.nets) == 6 and len(q3b.newest.nets) == 3 and q3b.version == 2  # acting: two cycles' members
     held = LearnerConfig(epochs=200, heldout=0.3)
     _, sth = nfq.train_cycle(smp, None, held, TASK, 0)

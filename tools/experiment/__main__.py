@@ -45,8 +45,9 @@ log = logging.getLogger("teleolearn_tools.experiment")
 ABLATIONS = [
     ("inproc-default", "default (in-process)", "default", [], "expert"),
     # the stabilisation, one piece at a time taken out of the default, and the methods not chosen
-    ("single-network", "one network, no gate, no margin (the previous default)", "default",
-     ["learner.ensemble=1", "learner.ensemble_budget=0", "learner.gate_starts=0", "learner.margin=0"], "expert"),
+    ("single-network", "one network, no gate, no margin, no clipping (the default until 2026-12-14)", "default",
+     ["learner.ensemble=1", "learner.ensemble_budget=0", "learner.gate_starts=0", "learner.margin=0",
+      "learner.q_clip=false"], "expert"),
     ("no-gate", "no promotion gate", "default", ["learner.gate_starts=0"], "expert"),
     ("no-ensemble", "one network instead of an ensemble of 5", "default", ["learner.ensemble=1"], "expert"),
     ("no-margin", "no DQfD margin", "default", ["learner.margin=0"], "expert"),
@@ -62,7 +63,8 @@ ABLATIONS = [
     ("warm-start", "warm start each cycle (thesis) instead of re-init", "default", ["learner.reinit_each_cycle=false"],
      "expert"),
     ("irprop-plus", "iRprop+ instead of iRprop-", "default", ["learner.algorithm=irprop+"], "expert"),
-    ("q-clip", "bootstrap Q clipped to [0, 10]", "default", ["learner.q_clip=true"], "expert"),
+    ("no-q-clip", "bootstrap Q not clipped to [0, 10] (the default before 2026-12-15)", "default",
+     ["learner.q_clip=false"], "expert"),
     ("iterations-3", "3 NFQ iterations per cycle", "default", ["learner.iterations=3"], "expert"),
     ("dmax-1", "Δmax = 1 instead of 50", "default", ["learner.delta_max=1"], "expert"),
     ("epochs-300", "300 epochs per cycle instead of 1000", "default", ["learner.epochs=300"], "expert"),

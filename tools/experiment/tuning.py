@@ -46,7 +46,8 @@ CONFIDENCE_EPISODES = (3, 5, 10, 20, 30)
 # Every row is read against the single network, the default before these sweeps (and the first row): the
 # rows were run, and are cached, as overrides of it. The default chosen from them is the
 # ens5b5000+gate200+margin0.1 row.
-PREVIOUS_DEFAULT = ["learner.ensemble=1", "learner.ensemble_budget=0", "learner.gate_starts=0", "learner.margin=0.0"]
+PREVIOUS_DEFAULT = ["learner.ensemble=1", "learner.ensemble_budget=0", "learner.gate_starts=0", "learner.margin=0.0",
+                    "learner.q_clip=false"]
 
 # (name, what it changes, overrides). The first is the reference every other row is read against.
 SETTINGS = [
