@@ -306,7 +306,8 @@ def test_partitions_heal_within_2_s_and_the_arbiter_pauses_meanwhile(lab):
                 {f"hold={s.get('hold') or '-'} walking={s.get('walking')} "
                  f"sim_token={'sim' in (s.get('services_up') or [])}" for s in late})
             assert len({(s.get("episode_id"), s.get("step")) for s in late}) == 1, late
-            assert all(s.get("hold") or s.get("walking") for s in late), late
+            # ... or it is between episodes: the next episode's sim reset is the query waiting (no episode yet)
+            assert all(s.get("hold") or s.get("walking") or s.get("episode_id") is None for s in late), late
         assert back < 2.0, figures
     print("\npartition recovery:", json.dumps(figures))
     (lab.tmp / "partitions.json").write_text(json.dumps(figures))
