@@ -151,8 +151,9 @@ def test_a_new_run_starts_warm_from_the_offline_policy(recorded, tmp_path):
     cfg = recorded["cfg"]
     _, version = train_from(recorded["root"] / "lerobot", "nfq", data, cfg)
     with Stack(data, ["arbiter.seed=7", "sim.seed=7", "learner.seed=7", "arbiter.episodes=1"]) as st:
-        # before the new run has taught anything, the agent's network is the offline one
-        assert st.status().weights_version == version
+        # before the new run has taught anything, the agent's network is the offline one (asked for when the
+        # learner comes up)
+        st.wait(lambda: st.status().weights_version == version, 15, "the arbiter to hold the offline policy")
         teach(st, 1)
         st.wait(lambda: st.status().weights_version > version, 30, "the first training of the new run")
         w = st.bus.query(st.bus.keys.learner_weights, c.WeightsQuery(), c.Weights)

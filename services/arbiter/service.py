@@ -118,6 +118,9 @@ class Arbiter:
             self.announce("the sim is up" if self.control.sim_present else "the sim is not reachable: the run waits")
         if service == "learner" and up:
             self.outbox_wake.set()
+            # A learner that (re)starts publishes its policy once, maybe before our subscription reaches it:
+            # ask for it (a query: not on Zenoh's thread).
+            threading.Thread(target=self.fetch_weights, name="fetch-weights", daemon=True).start()
         if changed and self.control.deadman:
             self.announce("operator connected" if present else "no operator connected: the run waits (deadman)")
 
