@@ -5,7 +5,9 @@
 2. Operator step: the operator's HTTP command at the gateway, through the
    arbiter and the sim (kinematic, fast pace), to the resulting state on
    the gateway's WebSocket; median and p99 over >= 1000 steps. Every
-   service is its own process, as in `make up`.
+   service is its own process, as in `make up`. Also the backbone alone
+   (the same step with the command and the result over Zenoh). The three
+   are measured in alternating rounds: the machine's speed drifts.
 3. Fan-out: a gateway process streams sim states published at 30 Hz to N
    viewers (in another process); per N, delivery latency p50/p99 (publish to
    receipt) and the share of frames delivered. ``viewers_at_30hz`` is the
@@ -33,6 +35,12 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results"
 OP_TOKEN, VIEW_TOKEN = "bench-operator", "bench-viewer"
+
+
+def cpu_s(pid: int) -> float:
+    """A process's CPU time (user + system, every thread) from /proc."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def pct(xs, q):
@@ -190,34 +198,36 @@ def make_stack(services, sets, data_dir):
     return cfg, router, sup
 
 
-def zenoh_rtt(cfg, n: int) -> list[float]:
-    from teleolearn import contract as c
-    from teleolearn.bus import Bus
+class Echo:
+    """The baseline's far end: a bare Zenoh queryable in its own process; ``rtt(n)`` times n round trips."""
 
-    child = subprocess.Popen([sys.executable, __file__, "--echo", cfg.bus.connect[0], cfg.bus.namespace],
-                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
-    bus = Bus(cfg.bus, "bench")
-    try:
-        assert child.stdout.readline().strip() == "ready"
-        key = f"tl/{cfg.bus.namespace}/bench/echo"
-        payload = c.encode(c.OperatorCommand(episode_id=str(uuid.uuid4()), step=12, action=1))
+    def __init__(self, cfg, bus):
+        from teleolearn import contract as c
+
+        self.bus, self.key = bus, f"tl/{cfg.bus.namespace}/bench/echo"
+        self.payload = c.encode(c.OperatorCommand(episode_id=str(uuid.uuid4()), step=12, action=1))
+        self.child = subprocess.Popen([sys.executable, __file__, "--echo", cfg.bus.connect[0], cfg.bus.namespace],
+                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        assert self.child.stdout.readline().strip() == "ready"
         end = time.monotonic() + 10
         while not bus.alive(timeout=0.5).get("echo") and time.monotonic() < end:
             time.sleep(0.05)
+        self.rtt(50)  # warm-up
+
+    def rtt(self, n: int) -> list[float]:
         out = []
-        for i in range(n + 50):
+        for _ in range(n):
             t0 = time.perf_counter()
-            replies = list(bus.session.get(key, payload=payload, timeout=5.0))
+            replies = list(self.bus.session.get(self.key, payload=self.payload, timeout=5.0))
             dt = time.perf_counter() - t0
             assert replies and replies[0].ok is not None
-            if i >= 50:
-                out.append(1000 * dt)
+            out.append(1000 * dt)
         return out
-    finally:
-        bus.close()
-        child.stdin.write("\n")
-        child.stdin.flush()
-        child.wait(10)
+
+    def close(self) -> None:
+        self.child.stdin.write("\n")
+        self.child.stdin.flush()
+        self.child.wait(10)
 
 
 class _Stream(_Viewer):
@@ -231,30 +241,38 @@ class _Stream(_Viewer):
         self.frames.put_nowait((time.perf_counter(), json.loads(payload)))
 
 
-# Long (100 lines): one event loop's state (sockets, frame parser, two interleaved timings) shared by closures.
-async def _operator_steps(host: str, port: int, n: int, bus) -> dict:
+# Long (~110 lines): one event loop's state (sockets, frame parser, three interleaved timings) shared by closures.
+async def _operator_steps(host: str, port: int, n: int, bus, echo: Echo, rounds: int, pids: dict) -> dict:
     """One asyncio loop, no threads: raw HTTP/1.1 keep-alive for commands, raw WebSocket for frames.
 
-    Every other step goes around the gateway (OperatorCommand over Zenoh, StepDone over Zenoh), so
-    that the backbone-alone figure is measured under the same load, interleaved."""
+    ``rounds`` rounds, each: bare round trips (the baseline), operator steps through the gateway, then
+    steps around it (OperatorCommand and StepDone over Zenoh: the backbone alone). The machine's speed
+    drifts within minutes (the round trip alone by 2x), so the three are measured side by side. The
+    backbone rounds need this process subscribed to the arbiter's events; the subscription exists only
+    during them: a subscriber in the measuring process is no part of the operator's step. ``pids``: the
+    processes whose CPU time the operator steps cost (a diagnosis: where a step's work is done)."""
     from teleolearn import contract as c
 
-    zq: queue.Queue = queue.Queue()
-    bus.subscribe(bus.keys.arbiter_events, lambda m: zq.put((time.perf_counter(), m)))
     loop = asyncio.get_running_loop()
     frames: asyncio.Queue = asyncio.Queue()
     opened = asyncio.Event()
     await loop.create_connection(
         lambda: _Stream(f"{host}:{port}", f"/ws?token={OP_TOKEN}&client_id=bench", frames, opened.set), host, port)
     await asyncio.wait_for(opened.wait(), 10)
-    reader, writer = await asyncio.open_connection(host, port)
+    conn = list(await asyncio.open_connection(host, port))  # [reader, writer]
     head = (f"Host: {host}:{port}\r\nAuthorization: Bearer {OP_TOKEN}\r\nX-Client-Id: bench\r\n"
             "Content-Type: application/json\r\n")
 
     async def post(path: str, body=None):
         data = json.dumps(body).encode() if body is not None else b""
-        writer.write(f"POST {path} HTTP/1.1\r\n{head}Content-Length: {len(data)}\r\n\r\n".encode() + data)
+        request = f"POST {path} HTTP/1.1\r\n{head}Content-Length: {len(data)}\r\n\r\n".encode() + data
+        reader, writer = conn
+        writer.write(request)
         status_line = await reader.readline()
+        if not status_line:  # the gateway closes a keep-alive connection left idle (its header timeout)
+            conn[:] = reader, writer = await asyncio.open_connection(host, port)
+            writer.write(request)
+            status_line = await reader.readline()
         length = 0
         while True:
             line = await reader.readline()
@@ -275,72 +293,92 @@ async def _operator_steps(host: str, port: int, n: int, bus) -> dict:
     status, body = await post("/api/episode/start")
     assert status == 200, body
     turn = await next_turn()
-    steps, replies, turns, refused, direct = [], [], [], 0, []
+    rtt, steps, replies, turns, refused, direct = [], [], [], [], 0, []
+    cpu = dict.fromkeys(pids, 0.0)
     actions = (0, 1, 0, 2)
     i = 0
 
-    def zenoh_step(turn: dict) -> dict:
-        while not zq.empty():
-            zq.get_nowait()
-        t0 = time.perf_counter()
-        r = bus.query(bus.keys.arbiter_cmd, c.OperatorCommand(episode_id=turn["episode_id"], step=turn["step"],
-                                                            action=actions[i % 4]), c.CommandReply)
-        assert r.accepted, r.reason
-        t_step = None
-        while True:
-            t, m = zq.get(timeout=10)
-            if isinstance(m, c.StepDone) and m.step == turn["step"] and m.episode_id == turn["episode_id"]:
-                t_step = t
-            elif isinstance(m, c.Turn) and m.who == "operator" and t_step is not None:
-                direct.append(1000 * (t_step - t0))
-                return m.model_dump(mode="json")
-
-    while len(steps) < n + 20:
-        if len(steps) % 2 == 1 and len(direct) < len(steps) // 2 + 1:
-            turn = zenoh_step(turn)
+    def zenoh_steps(turn: dict, k: int) -> dict:
+        zq: queue.Queue = queue.Queue()
+        sub = bus.subscribe(bus.keys.arbiter_events, lambda m: zq.put((time.perf_counter(), m)))
+        nonlocal i
+        for _ in range(k):
+            t0 = time.perf_counter()
+            r = bus.query(bus.keys.arbiter_cmd, c.OperatorCommand(episode_id=turn["episode_id"], step=turn["step"],
+                                                                action=actions[i % 4]), c.CommandReply)
             i += 1
-        t0 = time.perf_counter()
-        status, body = await post("/api/command", {"episode_id": turn["episode_id"], "step": turn["step"],
-                                                   "action": actions[i % 4]})
-        t_reply = time.perf_counter()
-        i += 1
-        if status != 200:
-            refused += 1
-            turn = await next_turn()
-            continue
-        # The resulting state: the sim's state frame or the arbiter's step event (which carries the
-        # same state), whichever reaches the WebSocket first (two publishers: no order between them).
-        t_step, seq, seen = None, None, {}
-        while True:
-            t, f = await asyncio.wait_for(frames.get(), 10)
-            d = f.get("data") or {}
-            if f["kind"] == "state" and not d.get("walking"):
-                seen[d["seq"]] = t
-            elif f["kind"] == "event" and d.get("type") == "step" and d.get("step") == turn["step"]:
-                t_step, seq = t, d["state"]["seq"]
-            elif t_step is not None and f["kind"] == "event" and d.get("type") == "turn" and d.get("who") == "operator":
-                turn = d
-                break
-        steps.append(1000 * (min(t_step, seen.get(seq, t_step)) - t0))
-        replies.append(1000 * (t_reply - t0))
-        turns.append(1000 * (t - t0))
-    writer.close()
-    steps, replies, turns, direct = steps[20:], replies[20:], turns[20:], direct[10:]
-    return {"steps": len(steps), "refused": refused,
+            assert r.accepted, r.reason
+            t_step = None
+            while True:
+                t, m = zq.get(timeout=10)
+                if isinstance(m, c.StepDone) and m.step == turn["step"] and m.episode_id == turn["episode_id"]:
+                    t_step = t
+                elif isinstance(m, c.Turn) and m.who == "operator" and t_step is not None:
+                    direct.append(1000 * (t_step - t0))
+                    turn = m.model_dump(mode="json")
+                    break
+        sub.undeclare()
+        return turn
+
+    per_round, warm = -(-n // rounds), 20  # the first round's first 20 steps warm up (caches, the episode's set-up)
+    for r in range(rounds):
+        rtt += echo.rtt(2 * per_round)
+        cpu0 = {k: cpu_s(pid) for k, pid in pids.items()}
+        for _ in range(per_round + (warm if r == 0 else 0)):
+            t0 = time.perf_counter()
+            status, body = await post("/api/command", {"episode_id": turn["episode_id"], "step": turn["step"],
+                                                       "action": actions[i % 4]})
+            t_reply = time.perf_counter()
+            i += 1
+            if status != 200:
+                refused += 1
+                turn = await next_turn()
+                continue
+            # The resulting state: the sim's state frame or the arbiter's step event (which carries the
+            # same state), whichever reaches the WebSocket first (two publishers: no order between them).
+            t_step, seq, seen = None, None, {}
+            while True:
+                t, f = await asyncio.wait_for(frames.get(), 10)
+                d = f.get("data") or {}
+                if f["kind"] == "state" and not d.get("walking"):
+                    seen[d["seq"]] = t
+                elif f["kind"] == "event" and d.get("type") == "step" and d.get("step") == turn["step"]:
+                    t_step, seq = t, d["state"]["seq"]
+                elif t_step is not None and f["kind"] == "event" and d.get("type") == "turn" and d.get("who") == "operator":
+                    turn = d
+                    break
+            steps.append(1000 * (min(t_step, seen.get(seq, t_step)) - t0))
+            replies.append(1000 * (t_reply - t0))
+            turns.append(1000 * (t - t0))
+        for k, pid in pids.items():
+            cpu[k] += cpu_s(pid) - cpu0[k]
+        turn = zenoh_steps(turn, per_round // 2 + (warm if r == 0 else 0))
+        if r == 0:
+            del direct[:warm]
+        while not frames.empty():  # the backbone steps' frames
+            frames.get_nowait()
+    conn[1].close()
+    steps, replies, turns = steps[warm:], replies[warm:], turns[warm:]
+    return {"rounds": rounds, "zenoh_rtt_ms_p50": pct(rtt, 0.5), "zenoh_rtt_ms_p99": pct(rtt, 0.99),
+            "zenoh_rtts": len(rtt), "steps": len(steps), "refused": refused,
             "zenoh_step_ms_p50": pct(direct, 0.5), "zenoh_step_ms_p99": pct(direct, 0.99), "zenoh_steps": len(direct),
             "operator_step_ms_p50": pct(steps, 0.5), "operator_step_ms_p99": pct(steps, 0.99),
             "operator_step_ms_mean": statistics.fmean(steps),
             "http_reply_ms_p50": pct(replies, 0.5), "http_reply_ms_p99": pct(replies, 0.99),
-            "next_turn_ms_p50": pct(turns, 0.5), "next_turn_ms_p99": pct(turns, 0.99)}
+            "next_turn_ms_p50": pct(turns, 0.5), "next_turn_ms_p99": pct(turns, 0.99),
+            "cpu_ms_per_operator_step": {k: round(1000 * v / (len(steps) + warm), 3) for k, v in cpu.items()}}
 
 
-def operator_steps(cfg, n: int) -> dict:
+def operator_steps(cfg, sup, n: int, rounds: int) -> dict:
     from teleolearn.bus import Bus
 
     bus = Bus(cfg.bus, "bench-operator")
+    echo = Echo(cfg, bus)
+    pids = {name: ch.proc.pid for name, ch in sup.children.items()} | {"bench (router, client)": os.getpid()}
     try:
-        return asyncio.run(_operator_steps(cfg.gateway.host, cfg.gateway.port, n, bus))
+        return asyncio.run(_operator_steps(cfg.gateway.host, cfg.gateway.port, n, bus, echo, rounds, pids))
     finally:
+        echo.close()
         bus.close()
 
 
@@ -418,6 +456,7 @@ def main() -> None:
     ap.add_argument("--viewers", nargs=2)
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--steps", type=int, default=1000)
+    ap.add_argument("--rounds", type=int, default=5, help="rounds of baseline, operator steps and backbone steps")
     ap.add_argument("--step-only", action="store_true", help="the operator step and its baseline only (no fan-out, "
                     "no results file)")
     args = ap.parse_args()
@@ -438,12 +477,10 @@ def main() -> None:
                 "eval.enabled=false"]  # episodes of the default 100 steps: the robot stays inside the world
         cfg, router, sup = make_stack(("sim", "learner", "arbiter", "gateway"), sets, Path(tmp) / "chain")
         try:
-            print("bare Zenoh round trip (query/reply, two processes, through the router) ...", flush=True)
-            rtt = zenoh_rtt(cfg, 2000)
-            out["zenoh_rtt_ms_p50"], out["zenoh_rtt_ms_p99"] = pct(rtt, 0.5), pct(rtt, 0.99)
             print(f"operator step x{n_steps}: HTTP command -> gateway -> arbiter -> sim (kinematic, fast) -> "
-                  "state on the WebSocket; interleaved with steps around the gateway (Zenoh only) ...", flush=True)
-            out.update(operator_steps(cfg, n_steps))
+                  f"state on the WebSocket, in {args.rounds} rounds, each beside the bare Zenoh round trip (query/"
+                  "reply, two processes, through the router) and steps around the gateway (Zenoh only) ...", flush=True)
+            out.update(operator_steps(cfg, sup, n_steps, args.rounds))
         finally:
             sup.stop()
             router.close()
@@ -453,6 +490,7 @@ def main() -> None:
                   f"{out['operator_step_ms_p99']:.2f} ms ({ratio:.1f} x rtt); backbone alone "
                   f"{out['zenoh_step_ms_p50']:.2f}/{out['zenoh_step_ms_p99']:.2f} ms; http reply {out['http_reply_ms_p50']:.2f} ms; "
                   f"load {os.getloadavg()[0]:.1f}")
+            print("CPU ms per operator step: " + ", ".join(f"{k} {v:.2f}" for k, v in out["cpu_ms_per_operator_step"].items()))
             return
         cfg, router, sup = make_stack(("gateway",), ["sim.display_hz=30"], Path(tmp) / "fanout")
         try:
@@ -478,6 +516,9 @@ def main() -> None:
     print(f"| same step without the gateway p50 / p99 | {out['zenoh_step_ms_p50']:.2f} / {out['zenoh_step_ms_p99']:.2f} ms "
           f"| backbone alone (arbiter, sim, SQLite) |")
     print(f"| HTTP reply p50 (accepted) | {out['http_reply_ms_p50']:.2f} ms | |")
+    cpu = out["cpu_ms_per_operator_step"]
+    print(f"| CPU per operator step | {sum(cpu.values()):.2f} ms: " + ", ".join(f"{k} {v:.2f}" for k, v in cpu.items())
+          + f" | {os.cpu_count()} CPUs |")
     print(f"| viewers at 30 Hz | {out['viewers_at_30hz']} (tested up to {out['viewers_tested_max']}) | target >= 200 |")
     print(f"(load average {out['load_average_at_start'][0]:.1f} at the start, {out['load_average_at_end'][0]:.1f} at the end, "
           f"{os.cpu_count()} CPUs: tail latencies follow the machine's load)")
