@@ -5,6 +5,7 @@ from __future__ import annotations
 import sqlite3
 
 from support.stack import Stack
+from support.waiting import wait_progressing
 
 
 def learner_rows(stack: Stack) -> list[tuple]:
@@ -52,7 +53,12 @@ def teach(stack: Stack, episodes: int) -> list[dict]:
         solved = any(e["success_rate"] == 1.0 for e in evs)
         return evs if solved or len(evs) >= episodes else None
 
-    evs = stack.wait(done, timeout=150, what=f"{episodes} evaluated episodes", poll=0.5)
+    def walked() -> int:  # actions the sim has carried out, the eval robots' trials included
+        return sum(len(p.read_bytes().splitlines()) for p in stack.data_dir.glob("sim-*.log"))
+
+    # Bounded by progress, not by a total: three stacks side by side on a loaded 2-core machine took over
+    # 150 s for what takes 40 s alone.
+    evs = wait_progressing(done, walked, 60.0, f"{episodes} evaluated episodes")
     stack.control("pause")
     stack.operator_stop.set()
     return evs
