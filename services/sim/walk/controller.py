@@ -23,8 +23,10 @@ from typing import Callable, Literal
 import numpy as np
 
 from teleolearn.sim.walk.balance import AnkleBalance
+from teleolearn.sim.walk.capture import CaptureStep, DcmMonitor, clamp_to_polygon, hull, level, sense, sole_corners
 from teleolearn.sim.walk.engine import WalkEngine, planar, to_planar
 from teleolearn.sim.walk.estimator import EstimatorParams, PoseEstimator
+from teleolearn.sim.walk.getup import stall_torques
 from teleolearn.sim.walk.params import WalkParams
 from teleolearn.sim.world import NaoWorld
 from teleolearn.task import apply_move, wrap_angle
@@ -63,6 +65,12 @@ class MoveToController:
         self.feedback: Feedback = feedback
         self.halt = threading.Event()  # set from another thread: stop after the step in progress
         self.balance = AnkleBalance(self.estimator, world.actuator_joints, self.p)
+        self.capture = CaptureStep(self.engine, self.estimator, self.p)
+        self.monitor = DcmMonitor(self.estimator, self.p)
+        self.recoveries = 0  # capture steps taken, over the controller's life (bench, tests)
+        self.walk_forces = world.model.actuator_forcerange.copy()
+        st = stall_torques(world.actuator_joints)
+        self.stall_forces = np.stack([-st, st], axis=1)
 
     def targets(self) -> np.ndarray:
         return self.engine.robot.state.q[self.q_index]
@@ -91,10 +99,19 @@ class MoveToController:
             self.balance.still()  # the tilt it stands at now (a slope, the walk's last lean) is its own
         n = max(1, round(seconds / (self.substeps * self.world.model.opt.timestep)))
         fell = False
+        t0, recoveries = self.world.time, 0
         for i in range(n):
             if balance and (engaged or self.balance.disturbed()):
                 engaged = True
                 ctrl[:] = base
+                if recoveries < self.p.capture_max_recoveries and self._dcm_escapes():
+                    recoveries += 1  # beyond what the ankles can hold: step
+                    fell = self._recover(base, on_tick, t0)[0] or self._close_feet(on_tick, t0)
+                    if fell or self.world.time - t0 >= seconds:
+                        break
+                    base, engaged = ctrl.copy(), False
+                    self.balance.still()
+                    continue
                 self.balance.apply(ctrl)
             if on_tick is not None:
                 on_tick(i * self.substeps * self.world.model.opt.timestep)
@@ -130,12 +147,25 @@ class MoveToController:
         next_display = display_dt
         fell = stepped = corrected = False
         halted: str = ""  # "", "after_step" (the walk was cut), "now" (before any step)
-        replans = n_tick = 0
+        replans = n_tick = recoveries = 0
         q_prev = self.targets()
+        self.monitor.reset()
         while e.t < e.t_end and not fell:
             n_tick += 1
             e.tick()
             q_prev = self._actuate(q_prev, self.targets(), on_tick, t0)
+            if self._shoved() and recoveries < self.p.capture_max_recoveries:
+                recoveries += 1
+                fell, q_prev = self._recover(q_prev, on_tick, t0)
+                if fell or self.halt.is_set():
+                    halted = "after_step" if not fell else halted
+                    break
+                # from the stance it caught itself in, walk on to the target
+                if not self._walk_on(T_target):
+                    break
+                corrected = stepped = False
+                self.monitor.reset()
+                continue
             single = e.support_side() != "both"
             stepped |= single
             if self.halt.is_set() and not halted:
@@ -162,6 +192,68 @@ class MoveToController:
             fell = self.stand_for(self.p.settle_s)
         return WalkResult(duration=w.time - t0, fell=fell, steps=e.n_steps(), replans=replans, target=target,
                           halted=bool(halted))
+
+    def _walk_on(self, T_target: np.ndarray) -> bool:
+        """Plan the walk again from the stance a recovery ended in; False if placo cannot (it stands)."""
+        try:
+            self.engine.start(to_planar(np.linalg.inv(planar(*self.sensed_pose())) @ T_target))
+            return True
+        except RuntimeError:  # placo: "Failed to plan CoM trajectory"
+            self.engine.trajectory = None
+            return False
+
+    def _dcm_escapes(self) -> bool:
+        """Standing: the sensed DCM has left the soles (by ``capture_standing_margin_m``)."""
+        if self.p.capture_trigger_m <= 0:
+            return False
+        s = sense(self.estimator, self.estimator.support, np.zeros(3))
+        poly = hull(np.vstack([sole_corners(level(T), -self.p.capture_standing_margin_m) for T in s.soles]))
+        return float(np.linalg.norm(clamp_to_polygon(s.dcm, poly) - s.dcm)) > 1e-4
+
+    def _close_feet(self, on_tick, t0: float) -> bool:
+        """After a recovery while standing: step back into the stand's stance there; True if it fell."""
+        e = self.engine
+        try:
+            e.start((0.0, 0.0, 0.0))
+        except RuntimeError:
+            return self.world.fallen()
+        q_prev, n_tick = self.world.data.ctrl.copy(), 0
+        while e.t < e.t_end:
+            n_tick += 1
+            e.tick()
+            q_prev = self._actuate(q_prev, self.targets(), on_tick, t0)
+            if n_tick % (FALL_CHECK_TICKS // self.interp) == 0 and self.world.fallen():
+                return True
+        return self.world.fallen()
+
+    def _shoved(self) -> bool:
+        """The DCM has left the plan (from the IMU): a capture step is due."""
+        return self.p.capture_trigger_m > 0 and self.monitor.departure() > self.p.capture_trigger_m
+
+    def _v_legs(self) -> np.ndarray:
+        """The CoM velocity the legs are commanded now (plan frame): the walk's, or none standing."""
+        e = self.engine
+        if e.trajectory is None:
+            return np.zeros(3)
+        return np.asarray(e.trajectory.get_v_world_CoM(min(e.t, e.t_end)))
+
+    def _recover(self, q_prev: np.ndarray, on_tick, t0: float) -> tuple[bool, np.ndarray]:
+        """Capture steps until the robot stands at rest over its feet; (fell, the last joint targets)."""
+        self.recoveries += 1
+        m = self.world.model
+        if self.p.capture_full_torque:  # a recovery is a burst at the motors' full current, as a get-up is
+            m.actuator_forcerange[:] = self.stall_forces
+        try:
+            self.capture.begin(self.estimator.support, self._v_legs())
+            n_tick = 0
+            while self.capture.control():
+                n_tick += 1
+                q_prev = self._actuate(q_prev, self.targets(), on_tick, t0)
+                if n_tick % (FALL_CHECK_TICKS // self.interp) == 0 and self.world.fallen():
+                    return True, q_prev
+            return self.world.fallen(), q_prev
+        finally:
+            m.actuator_forcerange[:] = self.walk_forces
 
     def _actuate(self, q_prev: np.ndarray, q_new: np.ndarray, on_tick, t0: float) -> np.ndarray:
         """One control period: the IK's targets, linearly interpolated over the actuator ticks."""

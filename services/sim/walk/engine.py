@@ -267,8 +267,28 @@ class WalkEngine:
             return "both"
         return "left" if self.trajectory.support_side(self.t) == LEFT else "right"
 
+    def track(self, T_left: np.ndarray, T_right: np.ndarray, com: np.ndarray, R_trunk: np.ndarray) -> None:
+        """Solve the IK for given feet, CoM and trunk orientation (plan frame), off the trajectory
+        (a capture step, ``capture.py``); a walk afterwards starts again from here (``start``)."""
+        self.trajectory = None
+        self.tasks.trunk_mode = False
+        self.tasks.update_tasks(T_left, T_right, com, R_trunk)
+        self.robot.update_kinematics()
+        self.solver.solve(True)
+        self.robot.update_kinematics()
+
+    def track_trunk(self, T_left: np.ndarray, T_right: np.ndarray, T_trunk: np.ndarray) -> None:
+        """Solve the IK for given feet and trunk pose (plan frame): the trunk held, the legs move."""
+        self.trajectory = None
+        self.tasks.trunk_mode = True
+        self.tasks.update_tasks(T_left, T_right, T_trunk[:3, 3].copy(), T_trunk[:3, :3].copy())
+        self.robot.update_kinematics()
+        self.solver.solve(True)
+        self.robot.update_kinematics()
+
     def tick(self) -> None:
         """Advance one control period and solve the IK at the new time."""
+        self.tasks.trunk_mode = False
         self.t += self.p.control_dt
         t = min(self.t, self.t_end)
         self.tasks.update_tasks_from_trajectory(self.trajectory, t)

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 import placo
 
-from teleolearn.sim.walk.engine import URDF, mid_frame, planar, to_planar
+from teleolearn.sim.walk.engine import POSTURE, URDF, mid_frame, planar, to_planar
 from teleolearn.sim.world import NaoWorld
 
 LEG_JOINTS = [f"{s}{j}" for s in "LR" for j in ("HipYawPitch", "HipRoll", "HipPitch", "KneePitch", "AnklePitch", "AnkleRoll")]
@@ -88,6 +88,8 @@ class PoseEstimator:
         self.enc = [adr(f"{j}_pos") for j in LEG_JOINTS]
         self.resolution = 2 * math.pi / 2 ** self.p.encoder_bits
         self.kin = placo.RobotWrapper(str(URDF))
+        for name, v in POSTURE.items():  # the arms as the walk holds them (the CoM: capture.py)
+            self.kin.set_joint(name, v)
         self.kp = 1.0 / self.p.tilt_time_constant_s  # Mahony gain: tilt errors decay with ~tau
         self.q = (1.0, 0.0, 0.0, 0.0)  # world <- torso
         self.bias = (0.0, 0.0, 0.0)  # gyro bias (rad/s)
@@ -106,6 +108,11 @@ class PoseEstimator:
             kin.set_joint(name, round(sd[a] / res) * res)
         kin.update_kinematics()
         return kin.get_T_a_b("trunk", "left_foot"), kin.get_T_a_b("trunk", "right_foot")
+
+    def measured_legs(self) -> list[float]:
+        """The leg joints' angles as the encoders read them (quantised), in ``LEG_JOINTS`` order."""
+        sd, res = self.world.data.sensordata, self.resolution
+        return [round(sd[a] / res) * res for a in self.enc]
 
     def loads(self) -> tuple[float, float]:
         """Each foot's load (N): the sum of its four FSRs."""
@@ -135,6 +142,7 @@ class PoseEstimator:
         x, y, _ = self.pose()
         self.p_support = np.array([pose[0] - x, pose[1] - y, 0.0])
         self.bias = tuple(self.rng.normal(0.0, self.p.gyro_bias_sd, 3).tolist()) if self.p.gyro_bias_sd > 0 else (0.0, 0.0, 0.0)
+        self.rate = (0.0, 0.0, 0.0)  # put down at rest: no gyro sample yet (not the last one before a fall)
         self.switches = 0
 
     @staticmethod

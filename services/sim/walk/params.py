@@ -51,3 +51,29 @@ class WalkParams:
     ankle_roll_kd: float = 0.0
     ankle_trigger_rad: float = 0.05  # ... engaged beyond this tilt from where it began to stand
     ankle_trigger_rad_s: float = 1.0  # ... or this torso rate (settling after a walk: < 0.02 rad, 0.55 rad/s)
+    # capture steps (walk/capture.py): a shove that sends the DCM away from the plan is caught by stepping.
+    # While walking, the DCM's departure is judged from the IMU alone (a stiff robot pushed off its plan
+    # tips as one body: com_height * tilt + com_height / omega * rate); the nominal walk reaches 5.8 cm
+    capture_trigger_m: float = 0.065  # 0 turns capture steps off
+    capture_rate_alpha: float = 0.5  # low-pass of the gyro's rate per control period
+    capture_standing_margin_m: float = 0.02  # standing: the sensed DCM beyond the soles' hull by this
+    capture_step_s: float = 0.25  # a step from the floor lands this long after it starts
+    capture_airborne_s: float = 0.20  # ... a foot already in the air
+    capture_airborne_m: float = 0.005  # a sole this high is in the air
+    capture_zmp_margin: float = 0.01  # the commanded ZMP stays this far inside the soles
+    capture_lateral_m: float = 0.03  # from both feet: the foot on the DCM's side steps, beyond this
+    capture_reach_forward_m: float = 0.12  # the landing ankle from the support ankle
+    capture_reach_backward_m: float = 0.10
+    capture_width_min_m: float = 0.09
+    capture_width_max_m: float = 0.20
+    capture_foot_height_m: float = 0.015
+    capture_overshoot_m: float = 0.0  # the landing spot this much beyond the DCM's, along its way
+    capture_retarget_until: float = 0.6  # the landing spot follows the DCM until this share of the swing
+    capture_dcm_gain: float = 1.0  # settling: the ZMP leads the DCM towards the feet's middle
+    capture_settle_s: float = 0.4
+    capture_settle_max_s: float = 1.5
+    capture_max_steps: int = 3
+    capture_inside_m: float = 0.015  # a DCM less far inside the soles than this takes another step
+    capture_settle_sync: float = 0.0  # settling: the commanded CoM state pulled towards the sensed one
+    capture_max_recoveries: int = 2  # per action
+    capture_full_torque: bool = True  # the servos may give their stall torque while recovering (as getting up)

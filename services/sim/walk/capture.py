@@ -1,0 +1,363 @@
+"""Capture steps: when a shove sends the DCM where the plan does not expect it, step to where it goes.
+
+The robot's state as it senses it (``sense``): the CoM relative to the
+support sole, from the joint encoders (forward kinematics) rotated by the
+IMU's orientation, in the sole's ground frame G (origin under the ankle, x
+along the sole, z up); its velocity from the gyro (a stiff robot pushed off
+its plan tips as one body about the sole's edge) plus the CoM's velocity the
+legs command relative to the sole; the DCM (divergent component of motion)
+ξ = c + ċ/ω with ω = sqrt(g / z).
+
+A recovery (``CaptureStep.run``) takes over from the walk: the legs are
+commanded from a linear inverted pendulum started at the sensed state, whose
+ZMP is chosen by DCM feedback and kept in the support polygon (the sole's
+edge towards the DCM while one foot carries the robot, both soles' hull
+after the step); the swing foot (the one in the air, or the unloaded one)
+lands where the DCM will be at touch-down, within the leg's reach and never
+across the other foot; the trunk keeps the tilt it had when the recovery
+began, so the commanded body matches the tipped one and the support sole
+comes back flat on the floor. Once the DCM is inside the feet it is brought
+to rest over their middle; a step that could not catch it (reach) is
+followed by another with the other foot. The walk then plans again from
+the new stance (``controller.py``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from teleolearn.sim.walk.engine import WalkEngine, planar
+from teleolearn.sim.walk.estimator import LEG_JOINTS, PoseEstimator, quat_to_matrix
+from teleolearn.sim.walk.params import WalkParams
+
+GRAVITY = 9.81
+# the sole (MJCF): 0.16 x 0.088 m, from 6 cm behind the ankle to 10 cm in front, in the sole frame
+SOLE_X = (-0.06, 0.10)
+SOLE_Y = 0.044
+
+
+def rotz2(th: float) -> np.ndarray:
+    c, s = math.cos(th), math.sin(th)
+    return np.array([[c, -s], [s, c]])
+
+
+def sole_corners(T: np.ndarray, margin: float) -> np.ndarray:
+    """The sole's corners (4 x 2) in the frame ``T`` (a planar 4x4 sole pose) is given in."""
+    x0, x1, y = SOLE_X[0] + margin, SOLE_X[1] - margin, SOLE_Y - margin
+    local = np.array([[x0, -y], [x1, -y], [x1, y], [x0, y]])
+    return local @ T[:2, :2].T + T[:2, 3]
+
+
+def hull(points: np.ndarray) -> np.ndarray:
+    """Convex hull (counter-clockwise) of 2-D points (monotone chain)."""
+    pts = sorted(map(tuple, points))
+
+    def half(seq):
+        out: list[tuple[float, float]] = []
+        for p in seq:
+            while len(out) >= 2 and ((out[-1][0] - out[-2][0]) * (p[1] - out[-2][1])
+                                     - (out[-1][1] - out[-2][1]) * (p[0] - out[-2][0])) <= 0:
+                out.pop()
+            out.append(p)
+        return out[:-1]
+
+    return np.array(half(pts) + half(reversed(pts)))
+
+
+def clamp_to_polygon(p: np.ndarray, poly: np.ndarray) -> np.ndarray:
+    """The point of the convex polygon (counter-clockwise) nearest to ``p``."""
+    n = len(poly)
+    inside = all((poly[(i + 1) % n] - poly[i])[0] * (p - poly[i])[1]
+                 - (poly[(i + 1) % n] - poly[i])[1] * (p - poly[i])[0] >= 0 for i in range(n))
+    if inside:
+        return p
+    best, dist = p, math.inf
+    for i in range(n):
+        a, b = poly[i], poly[(i + 1) % n]
+        ab = b - a
+        t = max(0.0, min(1.0, float((p - a) @ ab / (ab @ ab))))
+        q = a + t * ab
+        d = float((p - q) @ (p - q))
+        if d < dist:
+            best, dist = q, d
+    return best
+
+
+@dataclass
+class Sensed:
+    """The robot as it senses itself, in the support sole's ground frame G (origin at the sole frame,
+    z up, x along the sole's heading)."""
+    com: np.ndarray  # (3,) the CoM
+    vel: np.ndarray  # (3,) its velocity
+    soles: tuple[np.ndarray, np.ndarray]  # both soles' 4x4 poses (tilted as they are)
+    trunk: np.ndarray  # 4x4: the torso's pose
+    omega: float
+    legs: np.ndarray  # (3,) the CoM from the support sole in the torso frame (the joints' part of the motion)
+
+    @property
+    def dcm(self) -> np.ndarray:
+        return self.com[:2] + self.vel[:2] / self.omega
+
+    def floor_z(self, support: int) -> float:
+        """The floor's height: the support sole's lowest corner."""
+        T = self.soles[support]
+        x0, x1, y = SOLE_X[0], SOLE_X[1], SOLE_Y
+        return min(float((T @ np.array([x, yy, 0.0, 1.0]))[2]) for x in (x0, x1) for yy in (-y, y))
+
+
+def sense(est: PoseEstimator, support: int, v_legs: np.ndarray | None = None, prev: "Sensed | None" = None,
+          dt: float = 0.0) -> Sensed:
+    """The CoM, its velocity, the soles and the torso in the support sole's ground frame, from the
+    encoders and the IMU. The CoM's velocity is the torso's rotation (gyro) carrying it plus the joints'
+    motion moving it relative to the sole: from ``prev`` (sensed ``dt`` earlier on the same support) by
+    the encoders, else ``v_legs`` (G axes: what the legs were commanded)."""
+    T = est._soles_in_torso()
+    com_t = est.kin.com_world()  # the estimator's kinematic model is rooted at the trunk
+    R_wt = quat_to_matrix(est.q)
+    Rs = R_wt @ T[support][:3, :3]
+    yaw = math.atan2(Rs[1, 0], Rs[0, 0])
+    c, s = math.cos(-yaw), math.sin(-yaw)
+    R_gt = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ R_wt
+    T_gt = np.eye(4)
+    T_gt[:3, :3] = R_gt
+    T_gt[:3, 3] = -R_gt @ T[support][:3, 3]
+    legs = com_t - T[support][:3, 3]
+    rel = R_gt @ legs
+    if prev is not None and dt > 0:
+        v_legs = R_gt @ (legs - prev.legs) / dt
+    vel = np.cross(R_gt @ np.array(est.rate), rel) + (v_legs if v_legs is not None else 0.0)
+    soles = (T_gt @ T[0], T_gt @ T[1])
+    return Sensed(rel, vel, soles, T_gt, math.sqrt(GRAVITY / max(0.15, float(rel[2]))), legs)
+
+
+def level(T: np.ndarray, z: float = 0.0) -> np.ndarray:
+    """A sole pose put flat at height ``z``, its heading and position kept."""
+    out = planar(float(T[0, 3]), float(T[1, 3]), math.atan2(T[1, 0], T[0, 0]))
+    out[2, 3] = z
+    return out
+
+
+def lipm(c: np.ndarray, cd: np.ndarray, p: np.ndarray, omega: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """The linear inverted pendulum over ``dt`` with its ZMP held at ``p``."""
+    ch, sh = math.cosh(omega * dt), math.sinh(omega * dt)
+    return p + (c - p) * ch + cd * (sh / omega), (c - p) * (omega * sh) + cd * ch
+
+
+class CaptureStep:
+    """One recovery: steps that catch the DCM, then the CoM brought to rest over the feet (see the module)."""
+
+    def __init__(self, engine: WalkEngine, estimator: PoseEstimator, p: WalkParams):
+        self.engine, self.est, self.p = engine, estimator, p
+        self.steps = 0
+        self.phase = ""
+        self.last: Sensed | None = None
+
+    def _sense(self) -> Sensed:
+        """Sensed now; the joints' share of the CoM's velocity from the last sample on this support."""
+        prev = self.last if self.last is not None and self.last_support == self.support else None
+        s = sense(self.est, self.support, np.zeros(3), prev, self.t - self.last_t)
+        self.last, self.last_support, self.last_t = s, self.support, self.t
+        return s
+
+    # ------------------------------------------------------------ start
+    def begin(self, support: int, v_legs_plan: np.ndarray) -> None:
+        """Take over now; ``support``: the sole carrying the robot (0 left, 1 right, the estimator's);
+        ``v_legs_plan``: the CoM velocity the legs were commanded, in the plan frame."""
+        e = self.engine
+        self.support = support
+        R = e.feet()[support][:3, :3].T
+        s = sense(self.est, support, R @ v_legs_plan)
+        self.t, self.steps = 0.0, 0
+        self.last, self.last_support, self.last_t = s, support, 0.0
+        airborne = s.soles[1 - support][2, 3] - s.floor_z(support) > self.p.capture_airborne_m
+        swing = 1 - support if airborne else self._stepping_foot(s)
+        self.support = 1 - swing
+        if not airborne and swing == support:
+            s = self._sense()
+        self._start_step(s, swing, airborne)
+
+    def _stepping_foot(self, s: Sensed) -> int:
+        """From both feet: the one on the side the DCM moves towards, else the one farther from it."""
+        xi = s.dcm
+        f = [T[:2, 3] for T in s.soles]
+        mid = (f[0] + f[1]) / 2
+        th = sum(math.atan2(T[1, 0], T[0, 0]) for T in s.soles) / 2
+        left_dir = np.array([-math.sin(th), math.cos(th)])  # the feet's lateral axis, not the line between them
+        lat = float((xi - mid) @ left_dir)
+        if abs(lat) > self.p.capture_lateral_m:
+            return 0 if lat > 0 else 1
+        return 0 if np.linalg.norm(xi - f[0]) > np.linalg.norm(xi - f[1]) else 1
+
+    def _start_step(self, s: Sensed, swing: int, airborne: bool) -> None:
+        """The ``swing`` foot steps: the legs are held from now as the IK has them, the swing foot
+        placed relative to the torso as it really stands (``_swing``)."""
+        e = self.engine
+        self.swing, self.support, self.phase = swing, 1 - swing, "swing"
+        self.T_step = self.p.capture_airborne_s if airborne else self.p.capture_step_s
+        self.t_step0 = self.t
+        self.start = s.soles[swing].copy()
+        self.start[2, 3] -= s.floor_z(self.support)
+        self.target = self._target(s)
+        self.ik_support_g = level(s.soles[self.support])[:3, 3]
+        self.ik_trunk = e.robot.get_T_world_frame("trunk").copy()
+        self.ik_support = self._ik_foot(self.support)
+        self.steps += 1
+
+    def _ik_foot(self, side: int) -> np.ndarray:
+        r = self.engine.robot
+        return (r.get_T_world_left() if side == 0 else r.get_T_world_right()).copy()
+
+    def _target(self, s: Sensed) -> np.ndarray:
+        """Where the swing foot lands (G, level): the sole's middle where the DCM will be at touch-down,
+        within the leg's reach, on its own side of the support foot."""
+        p = self.p
+        T_s = level(s.soles[self.support])
+        rest = max(0.02, self.T_step - (self.t - self.t_step0))
+        xi = s.dcm
+        zmp = clamp_to_polygon(xi, sole_corners(T_s, p.capture_zmp_margin))
+        xi_T = zmp + (xi - zmp) * math.exp(s.omega * rest)
+        away = xi_T - zmp
+        xi_T = xi_T + away * (p.capture_overshoot_m / max(1e-9, float(np.linalg.norm(away))))
+        r = rotz2(-math.atan2(T_s[1, 0], T_s[0, 0])) @ (xi_T - T_s[:2, 3])  # in the support sole's frame
+        side = 1.0 if self.swing == 0 else -1.0
+        ax = min(p.capture_reach_forward_m, max(-p.capture_reach_backward_m, float(r[0]) - sum(SOLE_X) / 2))
+        ay = side * min(p.capture_width_max_m, max(p.capture_width_min_m, side * float(r[1])))
+        return T_s @ planar(ax, ay, 0.0)
+
+    # ------------------------------------------------------------ every control period
+    def control(self) -> bool:
+        """One control period of the recovery (the legs' IK solved); False once the robot stands at
+        rest over its feet (or the recovery has run its time)."""
+        self.t += self.p.control_dt
+        if self.phase == "swing":
+            self._swing()
+            return True
+        return self._settle()
+
+    def _swing(self) -> None:
+        """The swing foot towards its target relative to the torso as sensed now; the rest held."""
+        s = self._sense()
+        tau = min(1.0, (self.t - self.t_step0) / self.T_step)
+        if tau < self.p.capture_retarget_until:
+            # the landing spot follows the DCM, but never back towards the support foot
+            new = self._target(s)
+            d = self.target[:2, 3] - self.ik_support_g[:2]
+            if float((new[:2, 3] - self.target[:2, 3]) @ d) > 0:
+                self.target = new
+        sm = tau * tau * (3 - 2 * tau)
+        a, b = self.start, self.target
+        th_a, th_b = math.atan2(a[1, 0], a[0, 0]), math.atan2(b[1, 0], b[0, 0])
+        xy = a[:2, 3] + (b[:2, 3] - a[:2, 3]) * sm
+        foot = planar(float(xy[0]), float(xy[1]), th_a + (th_b - th_a) * sm)
+        foot[2, 3] = s.floor_z(self.support) + (1 - tau) * a[2, 3] + self.p.capture_foot_height_m * math.sin(math.pi * tau)
+        ik_foot = self.ik_trunk @ np.linalg.inv(s.trunk) @ foot
+        feet = [None, None]
+        feet[self.support], feet[self.swing] = self.ik_support, ik_foot
+        self.engine.track_trunk(feet[0], feet[1], self.ik_trunk)
+        if tau >= 1.0:
+            self._landed()
+
+    def _landed(self) -> None:
+        """The foot is down: the IK takes the body as sensed; the DCM inside both feet is brought to
+        rest, outside them the other foot steps."""
+        s = self._sense()
+        if self._outside(s) and self.steps < self.p.capture_max_steps:
+            self._step_again(s)
+            return
+        self._sync(s)
+        z = s.floor_z(self.support)
+        self.feet = [level(T, 0.0) for T in s.soles]
+        self.com_z = float(s.com[2]) - z
+        self.c, self.cd, self.omega = s.com[:2].copy(), s.vel[:2].copy(), s.omega
+        self.R0 = s.trunk[:3, :3]
+        self.phase, self.t_settle = "settle", 0.0
+
+    def _outside(self, s: Sensed) -> bool:
+        """The sensed DCM is not well inside both soles (``capture_inside_m``): it cannot be stopped there."""
+        poly = hull(np.vstack([sole_corners(level(T), self.p.capture_inside_m) for T in s.soles]))
+        return float(np.linalg.norm(clamp_to_polygon(s.dcm, poly) - s.dcm)) > 1e-4
+
+    def _step_again(self, s: Sensed) -> None:
+        """Another step, by the foot farther from the DCM (the other one may not cross it)."""
+        self.support = 1 - self._stepping_foot(s)
+        s = self._sense()
+        self._sync(s)
+        self._start_step(s, 1 - self.support, False)
+
+    def _sync(self, s: Sensed) -> None:
+        """The IK's robot is put where the real one is: its joints from the encoders, the support sole
+        at its sensed pose in G (the IK's frame from now on)."""
+        e = self.engine
+        for name, q in zip(LEG_JOINTS, self.est.measured_legs()):
+            e.robot.set_joint(name, q)
+        z = s.floor_z(self.support)
+        T = s.soles[self.support].copy()
+        T[2, 3] -= z
+        e.robot.set_T_world_frame("left_foot" if self.support == 0 else "right_foot", T)
+        e.robot.update_kinematics()
+
+    def _settle(self) -> bool:
+        p, dt = self.p, self.p.control_dt
+        self.t_settle += dt
+        s = self._sense()
+        if self._outside(s) and self.steps < p.capture_max_steps:
+            self._step_again(s)
+            return True
+        b = p.capture_settle_sync
+        self.c = (1 - b) * self.c + b * s.com[:2]
+        self.cd = (1 - b) * self.cd + b * s.vel[:2]
+        xi = self.c + self.cd / self.omega
+        poly = hull(np.vstack([sole_corners(f, p.capture_zmp_margin) for f in self.feet]))
+        goal = sum(f[:2, :2] @ np.array([sum(SOLE_X) / 2, 0.0]) + f[:2, 3] for f in self.feet) / 2
+        zmp = clamp_to_polygon(xi + p.capture_dcm_gain * (xi - goal), poly)
+        self.c, self.cd = lipm(self.c, self.cd, zmp, self.omega, dt)
+        k = max(0.0, 1.0 - self.t_settle / p.capture_settle_s)
+        k = 0.5 * (1 + math.cos(math.pi * (1 - k)))
+        com = np.array([self.c[0], self.c[1], self.com_z + (p.com_height - self.com_z) * (1 - k)])
+        self.engine.track(self.feet[0], self.feet[1], com, tilt_scaled(self.R0, k))
+        if self.t_settle > p.capture_settle_s and np.linalg.norm(xi - goal) < 0.01 and np.linalg.norm(self.cd) < 0.05:
+            return False
+        return self.t_settle <= p.capture_settle_max_s
+
+
+def tilt_scaled(R: np.ndarray, k: float) -> np.ndarray:
+    """``R`` with its tilt from the vertical scaled by ``k`` (its heading kept)."""
+    z = R[:, 2]
+    axis = np.cross([0.0, 0.0, 1.0], z)
+    n = float(np.linalg.norm(axis))
+    if n < 1e-9:
+        return R
+    ang = math.atan2(n, float(z[2]))
+    axis = axis / n
+
+    def rot(a: float) -> np.ndarray:
+        K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+        return np.eye(3) + math.sin(a) * K + (1 - math.cos(a)) * K @ K
+
+    return rot(ang * k - ang) @ R
+
+
+class DcmMonitor:
+    """While walking: how far a shove has sent the DCM, judged from the IMU alone (cheap enough for
+    every control period): a stiff robot pushed off its plan tips as one body, so its DCM moves by
+    about com_height * tilt + com_height / omega * tilt rate (the gyro's, low-passed)."""
+
+    def __init__(self, estimator: PoseEstimator, p: WalkParams):
+        self.est, self.p = estimator, p
+        self.h, self.omega = p.com_height, math.sqrt(GRAVITY / p.com_height)
+        self.reset()
+
+    def reset(self) -> None:
+        self.ref = self.est.pitch_roll()
+        self.rate = (0.0, 0.0)
+
+    def departure(self) -> float:
+        a = self.p.capture_rate_alpha
+        pitch, roll = self.est.pitch_roll()
+        wx, wy, _ = self.est.rate
+        self.rate = ((1 - a) * self.rate[0] + a * wy, (1 - a) * self.rate[1] + a * wx)
+        k = self.h / self.omega
+        return math.hypot(self.h * (pitch - self.ref[0]) + k * self.rate[0], self.h * (roll - self.ref[1]) + k * self.rate[1])
