@@ -29,8 +29,11 @@ Every figure is printed beside its baseline measured in the same run:
 5. ``kinematic_actions_per_s`` beside the dynamic fidelity's actions per second.
 6. Shoves: the largest 0.2 s push at the torso survived, per direction
    (8 headings) and phase (standing; mid-walk, 1 s into the walk action),
-   by bisection on the force; baseline: the same without the ankle strategy.
-   ``push_survived_n_min`` is the smallest over directions and phases.
+   by bisection on the force. Baselines in the same run: without capture
+   steps (the ankle strategy alone: the walk as it was before them), capture
+   steps within the walk's force ranges (no burst at the stall torque), and
+   neither capture steps nor the ankle strategy. ``push_survived_n_min`` is
+   the smallest over directions and phases. ``--only shoves`` runs this alone.
 7. Get-up: falls from the front and from the back (shoved over standing and
    mid-walk, default floors), the robot's own get-up: ``getup_success_front``
    / ``_back`` (stood within two attempts) and the median sim seconds from the
@@ -165,6 +168,7 @@ def run_episodes(n: int, seed: int, length: int = 10) -> dict:
             "physics_rtf_interleaved": bare_sim / bare_cpu,
             "cpu_s_per_action": cpu / n, "actions_per_s": n / cpu, "per_action": per,
             "falls_by_floor": falls_by_floor(floors, falls, length),
+            "capture_steps": fid.controller.recoveries,  # none unshoved: the walk the kinematic fit measured
             "estimator_drift": {"episodes": episodes, "actions_per_episode": length,
                                 "position_m_mean": float(np.mean(drift_m)), "position_m_worst": float(np.max(drift_m)),
                                 "heading_deg_mean": float(np.mean(drift_deg)), "heading_deg_worst": float(np.max(drift_deg))}}
@@ -223,6 +227,26 @@ def survives_shove(fid: DynamicFidelity, phase: str, heading: float, force: floa
     res = fid.act(THESIS[0], on_tick=shove)
     w.data.xfrc_applied[w.torso, :3] = 0.0
     return not res.fell and not fid.controller.stand_for(1.0)
+
+
+SHOVE_BASELINES = {
+    "without_capture_steps": WalkParams(capture_trigger_m=0.0),
+    "without_full_torque": WalkParams(capture_full_torque=False),
+    "without_balance": WalkParams(capture_trigger_m=0.0, ankle_pitch_kp=0.0, ankle_pitch_kd=0.0),
+}
+
+
+def shove_section(resolution: float) -> dict:
+    """The shove tables (the default walk, then each baseline) and their keys for sim.json."""
+    shoves = shove_table(resolution)
+    out = {"push_survived_n_min": min(min(v.values()) for v in shoves.values()), "push_survived_n": shoves}
+    for name, params in SHOVE_BASELINES.items():
+        out[f"push_survived_n_{name}"] = shove_table(resolution, params)
+    out["push_protocol"] = (f"{SHOVE_S} s at the torso, flat floor, friction 1; standing, or {SHOVE_AT_S} s into the "
+                            "walk action (its third step); direction = the force's heading in the robot frame "
+                            f"(0: pushed forwards, 90: to its left); bisection on the force to {resolution:g} N")
+    out["push_measured"] = {"timestamp": now(), "load_average": os.getloadavg()[0]}
+    return out
 
 
 def shove_table(resolution: float = 1.0, params: WalkParams | None = None) -> dict:
@@ -376,7 +400,7 @@ def print_table(closed: dict, phys: float, phys_wall: float, ways: dict, speed: 
           f"(bare physics alone at the start: {phys:.1f})")
     print(f"{'  wall-clock':36} {closed['rtf_wall']:10.1f} {phys_wall:10.1f}  load average {os.getloadavg()[0]:.2f}")
     print(f"{'falls_per_1000 (varied floors)':36} {closed['falls_per_1000']:10.1f} {'':>10}  target 0 "
-          f"({closed['falls']} falls in {closed['actions']} actions)")
+          f"({closed['falls']} falls in {closed['actions']} actions; {closed['capture_steps']} capture steps)")
     for row in closed["falls_by_floor"]:
         if row["actions"]:
             print(f"{'  friction %.2f-%.2f, slope %.0f-%.0f deg' % (*row['friction'], *row['slope_deg']):36} "
@@ -398,13 +422,15 @@ def print_table(closed: dict, phys: float, phys_wall: float, ways: dict, speed: 
     print(f"{'kinematic_actions_per_s':36} {kin:10.0f} {closed['actions_per_s']:10.1f}  dynamic actions per CPU second")
 
 
-def print_shoves(shoves: dict, baseline: dict) -> None:
-    print("\nlargest 0.2 s shove survived (N), by the force's heading (0 pushes the robot forwards, 90 to its left);"
-          " in brackets: without the ankle strategy")
-    print(f"{'phase':10}" + "".join(f"{d:>12}" for d in DIRECTIONS_DEG))
-    for phase in shoves:
-        print(f"{phase:10}" + "".join(f"{shoves[phase][str(d)]:6.0f} ({baseline[phase][str(d)]:3.0f})" for d in DIRECTIONS_DEG))
-    print(f"push_survived_n_min {min(min(v.values()) for v in shoves.values()):.0f} N (target >= 20)")
+def print_shoves(sec: dict) -> None:
+    print("\nlargest 0.2 s shove survived (N), by the force's heading (0 pushes the robot forwards, 90 to its left)")
+    for name in [""] + [f"_{b}" for b in SHOVE_BASELINES]:
+        table = sec[f"push_survived_n{name}"]
+        print(f"{(name[1:] or 'capture steps + ankle strategy (default)').replace('_', ' ')}:")
+        print(f"  {'phase':10}" + "".join(f"{d:>6}" for d in DIRECTIONS_DEG) + "   min")
+        for phase, row in table.items():
+            print(f"  {phase:10}" + "".join(f"{row[str(d)]:6.1f}" for d in DIRECTIONS_DEG) + f"{min(row.values()):6.1f}")
+    print(f"push_survived_n_min {sec['push_survived_n_min']:.1f} N (target >= 20)")
 
 
 # Long (67 lines): the benchmark's tables in the order they print, each measured beside its baseline.
@@ -415,10 +441,17 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=20, help="runs per move and feedback in the three-way table")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--getups", type=int, default=25, help="falls per side and phase in the get-up trials")
-    ap.add_argument("--only", choices=("getup",), help="run one section and update its keys in sim.json")
+    ap.add_argument("--only", choices=("getup", "shoves"), help="run one section and update its keys in sim.json")
     a = ap.parse_args()
     if a.quick:
         a.actions, a.runs, a.getups = 100, 4, 3
+    if a.only == "shoves":
+        sec = shove_section(4.0 if a.quick else 1.0)
+        print_shoves(sec)
+        previous = json.loads((RESULTS / "sim.json").read_text()) if (RESULTS / "sim.json").exists() else {}
+        stale = [k for k in previous if k.startswith("push_survived_n")]  # a baseline renamed leaves no stale key
+        write_results({k: v for k, v in previous.items() if k not in stale} | sec)
+        return
     if a.only == "getup":
         getups = getup_with_baseline(a.getups, a.seed)
         print_getups(getups)
@@ -437,10 +470,9 @@ def main() -> None:
     speed = forward_speed(a.seed)
     kin = kinematic_rate(2.0)
     getups = getup_with_baseline(a.getups, a.seed)
-    shoves = shove_table(4.0 if a.quick else 1.0)
-    no_balance = shove_table(4.0 if a.quick else 1.0, WalkParams(ankle_pitch_kp=0.0, ankle_pitch_kd=0.0))
+    shoves = shove_section(4.0 if a.quick else 1.0)
     print_table(closed, phys, phys_wall, ways, speed, kin)
-    print_shoves(shoves, no_balance)
+    print_shoves(shoves)
     print_getups(getups)
 
     est = [ways["estimator"][key(m)] for m in THESIS]
@@ -456,12 +488,6 @@ def main() -> None:
         "moveto_error_estimator_pct": max(c["error_pct_mean"] for c in est),
         "heading_error_estimator_deg": max(c["error_deg_mean_abs"] for c in est),
         "moveto_three_way": ways,
-        "push_survived_n_min": min(min(v.values()) for v in shoves.values()),
-        "push_survived_n": shoves,
-        "push_survived_n_without_ankle_strategy": no_balance,
-        "push_protocol": f"{SHOVE_S} s at the torso, flat floor, friction 1; standing, or {SHOVE_AT_S} s into the "
-                         "walk action (its third step); direction = the force's heading in the robot frame "
-                         "(0: pushed forwards, 90: to its left); bisection on the force to 1 N",
         "estimator_drift": closed["estimator_drift"],
         "forward_speed_mps": speed["steady_mps"],
         "forward_speed": speed,
@@ -479,7 +505,7 @@ def main() -> None:
         "load_average": os.getloadavg()[0],
         "machine": f"{platform.machine()} {os.cpu_count()} cpus, {platform.python_version()}",
         "timestamp": now(),
-    } | getup_keys(getups)
+    } | shoves | getup_keys(getups)
     write_results(out)
 
 

@@ -1,8 +1,9 @@
-"""Shoves: 0.2 s pushes at the torso, standing and mid-walk; the ankle strategy keeps the robot up where the stiff stand alone falls.
+"""Shoves: 0.2 s pushes at the torso, standing and mid-walk. Capture steps (walk/capture.py) and the ankle
+strategy (walk/balance.py) keep the robot up where the walk alone falls.
 
-The issue's target (20 N from every direction, standing and mid-walk) is not met: bench/bench_sim.py
-measures the largest shove survived per direction (standing 11-22 N, mid-walk 4-22 N). These tests
-hold what is measured.
+The issue's target (20 N from every direction, standing and mid-walk) is not met: bench/bench_sim.py measures
+the largest shove survived per direction (`push_survived_n`; standing 15-22 N, mid-walk 12-24 N). These tests
+hold what is measured, on the bench's robot (seed 1, flat floor).
 """
 
 import math
@@ -14,7 +15,8 @@ from teleolearn.sim.dynamic import DynamicFidelity
 from teleolearn.sim.walk.params import WalkParams
 
 FLAT = SimConfig(fidelity="dynamic", friction=(1.0, 1.0), slope_deg_max=0.0)
-NO_ANKLE_STRATEGY = WalkParams(ankle_pitch_kp=0.0, ankle_pitch_kd=0.0)
+NO_CAPTURE_STEPS = WalkParams(capture_trigger_m=0.0)
+NO_BALANCE = WalkParams(capture_trigger_m=0.0, ankle_pitch_kp=0.0, ankle_pitch_kd=0.0)
 
 
 def shove(f: DynamicFidelity, heading_deg: float, newtons: float, walking: bool = False) -> bool:
@@ -35,18 +37,37 @@ def shove(f: DynamicFidelity, heading_deg: float, newtons: float, walking: bool 
 
 
 @pytest.mark.parametrize("heading", [0, 90, 180, 270])
-def test_standing_survives_10_n_from_four_directions(heading):
-    assert shove(DynamicFidelity(FLAT, seed=1), heading, 10.0)
-
-
-def test_the_ankle_strategy_survives_a_shove_the_stiff_stand_does_not():
-    assert shove(DynamicFidelity(FLAT, seed=1), 0, 18.0)  # pushed forwards at 18 N: the ankles catch it
-    assert not shove(DynamicFidelity(FLAT, seed=1, params=NO_ANKLE_STRATEGY), 0, 18.0)
+def test_standing_survives_12_n_from_four_directions(heading):
+    assert shove(DynamicFidelity(FLAT, seed=1), heading, 12.0)
 
 
 @pytest.mark.parametrize("heading", [0, 90, 180, 270])
-def test_mid_walk_survives_3_n_from_four_directions(heading):
-    assert shove(DynamicFidelity(FLAT, seed=1), heading, 3.0, walking=True)
+def test_mid_walk_survives_12_n_from_four_directions(heading):
+    assert shove(DynamicFidelity(FLAT, seed=1), heading, 12.0, walking=True)
+
+
+def test_capture_steps_catch_a_shove_the_walk_alone_does_not():
+    f = DynamicFidelity(FLAT, seed=1)
+    assert shove(f, 180, 10.0, walking=True)  # pushed backwards mid-walk at 10 N: it steps back
+    assert f.controller.recoveries >= 1
+    assert not shove(DynamicFidelity(FLAT, seed=1, params=NO_CAPTURE_STEPS), 180, 10.0, walking=True)
+
+
+def test_standing_capture_step_catches_what_the_ankles_do_not():
+    assert shove(DynamicFidelity(FLAT, seed=1), 180, 12.0)  # pushed backwards standing at 12 N
+    assert not shove(DynamicFidelity(FLAT, seed=1, params=NO_CAPTURE_STEPS), 180, 12.0)
+
+
+def test_the_ankle_strategy_survives_a_shove_the_stiff_stand_does_not():
+    assert shove(DynamicFidelity(FLAT, seed=1, params=NO_CAPTURE_STEPS), 0, 18.0)  # pushed forwards: the ankles
+    assert not shove(DynamicFidelity(FLAT, seed=1, params=NO_BALANCE), 0, 18.0)
+
+
+def test_an_unshoved_walk_takes_no_capture_step():
+    f = DynamicFidelity(SimConfig(fidelity="dynamic"), seed=2)  # a drawn floor: friction and slope
+    for move in [(0.25, 0.0, 0.0), (0.1, 0.1, 0.5236), (0.1, -0.1, -0.5236)]:
+        assert not f.act(move).fell
+    assert f.controller.recoveries == 0  # the walk is the one the kinematic fit measured
 
 
 def test_a_hard_shove_is_a_fall_counted():

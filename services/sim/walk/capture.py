@@ -235,7 +235,9 @@ class CaptureStep:
         if self.phase == "swing":
             self._swing()
             return True
-        return self._settle()
+        if self.phase == "settle":
+            return self._settle()
+        return self._tidy()
 
     def _swing(self) -> None:
         """The swing foot towards its target relative to the torso as sensed now; the rest held."""
@@ -300,15 +302,14 @@ class CaptureStep:
         e.robot.update_kinematics()
 
     def _settle(self) -> bool:
+        """The CoM brought to rest over the feet (the pendulum's ZMP leads its DCM there); then, from an
+        odd stance, a quasi-static step puts the feet back side by side (``_tidy``)."""
         p, dt = self.p, self.p.control_dt
         self.t_settle += dt
         s = self._sense()
         if self._outside(s) and self.steps < p.capture_max_steps:
             self._step_again(s)
             return True
-        b = p.capture_settle_sync
-        self.c = (1 - b) * self.c + b * s.com[:2]
-        self.cd = (1 - b) * self.cd + b * s.vel[:2]
         xi = self.c + self.cd / self.omega
         poly = hull(np.vstack([sole_corners(f, p.capture_zmp_margin) for f in self.feet]))
         goal = sum(f[:2, :2] @ np.array([sum(SOLE_X) / 2, 0.0]) + f[:2, 3] for f in self.feet) / 2
@@ -317,10 +318,61 @@ class CaptureStep:
         k = max(0.0, 1.0 - self.t_settle / p.capture_settle_s)
         k = 0.5 * (1 + math.cos(math.pi * (1 - k)))
         com = np.array([self.c[0], self.c[1], self.com_z + (p.com_height - self.com_z) * (1 - k)])
-        self.engine.track(self.feet[0], self.feet[1], com, tilt_scaled(self.R0, k))
-        if self.t_settle > p.capture_settle_s and np.linalg.norm(xi - goal) < 0.01 and np.linalg.norm(self.cd) < 0.05:
+        self.R_settled = tilt_scaled(self.R0, k)
+        self.engine.track(self.feet[0], self.feet[1], com, self.R_settled)
+        rested = np.linalg.norm(xi - goal) < 0.01 and np.linalg.norm(self.cd) < 0.05
+        if (self.t_settle > p.capture_settle_s and rested) or self.t_settle > p.capture_settle_max_s:
+            self.com = com
+            self.plan_tidy()
+        return True
+
+    # ------------------------------------------------------------ back to the stand's stance
+    def plan_tidy(self) -> None:
+        """Moves to the stand's stance, quasi-statically: the CoM over the foot that stays, the other
+        foot beside it, the CoM back to the middle (each a half-cosine); none if the feet are there."""
+        p = self.p
+        near = int(np.argmin([np.linalg.norm(f[:2, 3] - self.com[:2]) for f in self.feet]))
+        other = 1 - near
+        side = 1.0 if other == 0 else -1.0
+        target = self.feet[near] @ planar(0.0, side * p.feet_spacing, 0.0)
+        d = np.linalg.inv(self.feet[near]) @ self.feet[other]
+        th = math.atan2(d[1, 0], d[0, 0])
+        if abs(d[0, 3]) < p.capture_tidy_m and abs(d[1, 3] - side * p.feet_spacing) < p.capture_tidy_m and abs(th) < 0.05:
+            self.moves = []
+        else:
+            over = self.feet[near][:3, 3] + self.feet[near][:3, :3] @ np.array([sum(SOLE_X) / 2, -side * 0.01, 0.0])
+            mid = (self.feet[near][:3, 3] + target[:3, 3]) / 2  # over the ankles, as the stand has it
+            over[2] = mid[2] = p.com_height
+            s = p.capture_tidy_s
+            self.moves = [("com", over, s), ("foot", (other, target), s), ("com", mid, s)]
+        self.phase, self.t_move = "tidy", 0.0
+        self.from_com, self.from_foot = self.com.copy(), None
+
+    def _tidy(self) -> bool:
+        if not self.moves:
             return False
-        return self.t_settle <= p.capture_settle_max_s
+        kind, what, dur = self.moves[0]
+        self.t_move += self.p.control_dt
+        tau = min(1.0, self.t_move / dur)
+        sm = 0.5 * (1 - math.cos(math.pi * tau))
+        if kind == "com":
+            self.com = self.from_com + (what - self.from_com) * sm
+        else:
+            side, target = what
+            if self.from_foot is None:
+                self.from_foot = self.feet[side].copy()
+            a = self.from_foot
+            xy = a[:2, 3] + (target[:2, 3] - a[:2, 3]) * sm
+            th_a, th_b = math.atan2(a[1, 0], a[0, 0]), math.atan2(target[1, 0], target[0, 0])
+            foot = planar(float(xy[0]), float(xy[1]), th_a + (th_b - th_a) * sm)
+            foot[2, 3] = self.p.capture_foot_height_m * math.sin(math.pi * tau)
+            self.feet[side] = foot
+        R = tilt_scaled(self.R_settled, 0.0)
+        self.engine.track(self.feet[0], self.feet[1], self.com, R)
+        if tau >= 1.0:
+            self.moves.pop(0)
+            self.t_move, self.from_com, self.from_foot = 0.0, self.com.copy(), None
+        return True
 
 
 def tilt_scaled(R: np.ndarray, k: float) -> np.ndarray:

@@ -106,7 +106,7 @@ class MoveToController:
                 ctrl[:] = base
                 if recoveries < self.p.capture_max_recoveries and self._dcm_escapes():
                     recoveries += 1  # beyond what the ankles can hold: step
-                    fell = self._recover(base, on_tick, t0)[0] or self._close_feet(on_tick, t0)
+                    fell = self._recover(base, on_tick, t0)[0]
                     if fell or self.world.time - t0 >= seconds:
                         break
                     base, engaged = ctrl.copy(), False
@@ -210,22 +210,6 @@ class MoveToController:
         poly = hull(np.vstack([sole_corners(level(T), -self.p.capture_standing_margin_m) for T in s.soles]))
         return float(np.linalg.norm(clamp_to_polygon(s.dcm, poly) - s.dcm)) > 1e-4
 
-    def _close_feet(self, on_tick, t0: float) -> bool:
-        """After a recovery while standing: step back into the stand's stance there; True if it fell."""
-        e = self.engine
-        try:
-            e.start((0.0, 0.0, 0.0))
-        except RuntimeError:
-            return self.world.fallen()
-        q_prev, n_tick = self.world.data.ctrl.copy(), 0
-        while e.t < e.t_end:
-            n_tick += 1
-            e.tick()
-            q_prev = self._actuate(q_prev, self.targets(), on_tick, t0)
-            if n_tick % (FALL_CHECK_TICKS // self.interp) == 0 and self.world.fallen():
-                return True
-        return self.world.fallen()
-
     def _shoved(self) -> bool:
         """The DCM has left the plan (from the IMU): a capture step is due."""
         return self.p.capture_trigger_m > 0 and self.monitor.departure() > self.p.capture_trigger_m
@@ -251,7 +235,9 @@ class MoveToController:
                 q_prev = self._actuate(q_prev, self.targets(), on_tick, t0)
                 if n_tick % (FALL_CHECK_TICKS // self.interp) == 0 and self.world.fallen():
                     return True, q_prev
-            return self.world.fallen(), q_prev
+            # the feet side by side again: into the stand's joint angles, from which any walk starts
+            fell = self._ease_to_stand(q_prev, self.p.capture_ease_s, on_tick, t0)
+            return fell, self.targets()
         finally:
             m.actuator_forcerange[:] = self.walk_forces
 
@@ -275,13 +261,16 @@ class MoveToController:
             return "after_step"
         return ""
 
-    def _ease_to_stand(self, q_from: np.ndarray, seconds: float) -> bool:
-        """Back to the stand from the weight shift before the first step; True if the robot fell."""
+    def _ease_to_stand(self, q_from: np.ndarray, seconds: float, on_tick=None, t0: float = 0.0) -> bool:
+        """Back to the stand from the weight shift before the first step (or a recovery's last pose);
+        True if the robot fell."""
         self.engine.stand()
         q_stand = self.targets()
         n = max(1, round(seconds / self.p.actuator_dt))
         for i in range(1, n + 1):
             self.world.data.ctrl[:] = q_from + (q_stand - q_from) * (i / n)
+            if on_tick is not None:
+                on_tick(self.world.time - t0)
             self.tick()
         return self.world.fallen()
 

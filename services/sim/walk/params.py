@@ -73,7 +73,9 @@ class WalkParams:
     capture_settle_s: float = 0.4
     capture_settle_max_s: float = 1.5
     capture_max_steps: int = 3
-    capture_inside_m: float = 0.015  # a DCM less far inside the soles than this takes another step
-    capture_settle_sync: float = 0.0  # settling: the commanded CoM state pulled towards the sensed one
+    capture_tidy_s: float = 0.8  # back to the stand's stance: each move of the quasi-static step
+    capture_tidy_m: float = 0.01  # ... unless the feet are that close to it already
+    capture_ease_s: float = 0.3  # then into the stand's joint angles
+    capture_inside_m: float = 0.0  # a DCM less far inside the soles than this takes another step
     capture_max_recoveries: int = 2  # per action
     capture_full_torque: bool = True  # the servos may give their stall torque while recovering (as getting up)
