@@ -24,6 +24,7 @@ const tl = window.tl = {
   policy: null, curves: { episodes: [], evaluations: [] }, runs: [],
   view: { on: false, frames: { follow: 0, head: 0 }, fps: { follow: 0, head: 0 } },
   taps: 0, accepted: 0, refused: 0,  // commands this page sent, and how the arbiter answered
+  commandMs: [],        // the round trips (ms) of the last 10 commands: how early the override window closes
   walks: [],            // {step, by, accepted, done, duration}: wall time of each walk against its sim time
   log: [],              // what the page showed, for tests: [t, phase, step, canDrive]
 };
@@ -72,11 +73,16 @@ function setConn(state, text) {
 function proposalLeft() {
   const p = tl.proposal, cur = tl.current;
   if (!p || p.episode_id !== cur.episode_id || p.step !== cur.step) return 0;
-  return Math.max(0, p.deadline_s * 1000 - WINDOW_MARGIN_MS - (performance.now() - p._at));
+  return Math.max(0, p.deadline_s * 1000 - windowMargin() - (performance.now() - p._at));
 }
 // The page closes the override window this much before the arbiter does: a tap at the very end would
 // otherwise reach the arbiter after its window (the proposal's trip here plus the command's trip there).
+// At least WINDOW_MARGIN_MS; on a slow link (or a loaded machine) 1.5 times the slowest of the page's last
+// commands' round trips: a tap the arbiter would refuse is not offered.
 const WINDOW_MARGIN_MS = 150;
+function windowMargin() {
+  return Math.max(WINDOW_MARGIN_MS, 1.5 * Math.max(0, ...tl.commandMs));
+}
 function phase() {
   const cur = tl.current || {};
   if (!cur.episode_id) return "none";
@@ -114,8 +120,11 @@ async function send(name, btn, tapAt) {
   renderTurn();
   if (btn) btn.classList.add("sent");
   tl.taps += 1;
+  const sentAt = performance.now();
   try {
     const r = await api("POST", "/api/command", body);
+    tl.commandMs.push(performance.now() - sentAt);
+    if (tl.commandMs.length > 10) tl.commandMs.shift();
     if (r.ok) tl.accepted += 1; else if (r.status === 409 || r.status === 423) tl.refused += 1;
     if (r.ok) {
       startWalking(r.data.episode_id, r.data.step, r.data.decided_by, r.data.action);
@@ -470,7 +479,7 @@ function countdown() {
     const left = proposalLeft(), p = tl.proposal;
     if (p && left > 0) {
       $("countdown-s").textContent = (left / 1000).toFixed(1) + " s";
-      $("countdown").style.transform = `scaleX(${left / (p.deadline_s * 1000 - WINDOW_MARGIN_MS)})`;
+      $("countdown").style.transform = `scaleX(${left / Math.max(1, p.deadline_s * 1000 - windowMargin())})`;
       if ($("turn").dataset.phase !== "proposal") renderTurn();
       countdownRaf = requestAnimationFrame(tick);
     } else {
