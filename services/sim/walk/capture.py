@@ -219,8 +219,6 @@ class CaptureStep:
         xi = s.dcm
         zmp = clamp_to_polygon(xi, sole_corners(T_s, p.capture_zmp_margin))
         xi_T = zmp + (xi - zmp) * math.exp(s.omega * rest)
-        away = xi_T - zmp
-        xi_T = xi_T + away * (p.capture_overshoot_m / max(1e-9, float(np.linalg.norm(away))))
         r = rotz2(-math.atan2(T_s[1, 0], T_s[0, 0])) @ (xi_T - T_s[:2, 3])  # in the support sole's frame
         side = 1.0 if self.swing == 0 else -1.0
         ax = min(p.capture_reach_forward_m, max(-p.capture_reach_backward_m, float(r[0]) - sum(SOLE_X) / 2))
@@ -263,12 +261,9 @@ class CaptureStep:
             self._landed()
 
     def _landed(self) -> None:
-        """The foot is down: the IK takes the body as sensed; the DCM inside both feet is brought to
-        rest, outside them the other foot steps."""
+        """The foot is down: the IK takes the body as sensed and settles it (``_settle``: a DCM outside
+        both feet from the next period on takes another step)."""
         s = self._sense()
-        if self._outside(s) and self.steps < self.p.capture_max_steps:
-            self._step_again(s)
-            return
         self._sync(s)
         z = s.floor_z(self.support)
         self.feet = [level(T, 0.0) for T in s.soles]
@@ -307,7 +302,7 @@ class CaptureStep:
         p, dt = self.p, self.p.control_dt
         self.t_settle += dt
         s = self._sense()
-        if self._outside(s) and self.steps < p.capture_max_steps:
+        if self._outside(s) and self.steps < p.capture_max_steps:  # checked from the period after touch-down
             self._step_again(s)
             return True
         xi = self.c + self.cd / self.omega

@@ -203,7 +203,7 @@ class MoveToController:
             return False
 
     def _dcm_escapes(self) -> bool:
-        """Standing: the sensed DCM has left the soles (by ``capture_standing_margin_m``)."""
+        """Standing: the sensed DCM has come to the soles' edge (within ``-capture_standing_margin_m``)."""
         if self.p.capture_trigger_m <= 0:
             return False
         s = sense(self.estimator, self.estimator.support, np.zeros(3))

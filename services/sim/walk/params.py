@@ -56,7 +56,7 @@ class WalkParams:
     # tips as one body: com_height * tilt + com_height / omega * rate); the nominal walk reaches 5.8 cm
     capture_trigger_m: float = 0.065  # 0 turns capture steps off
     capture_rate_alpha: float = 0.5  # low-pass of the gyro's rate per control period
-    capture_standing_margin_m: float = 0.02  # standing: the sensed DCM beyond the soles' hull by this
+    capture_standing_margin_m: float = -0.01  # standing: a step once the sensed DCM is this near the soles' edge
     capture_step_s: float = 0.25  # a step from the floor lands this long after it starts
     capture_airborne_s: float = 0.20  # ... a foot already in the air
     capture_airborne_m: float = 0.005  # a sole this high is in the air
@@ -67,7 +67,6 @@ class WalkParams:
     capture_width_min_m: float = 0.09
     capture_width_max_m: float = 0.20
     capture_foot_height_m: float = 0.015
-    capture_overshoot_m: float = 0.0  # the landing spot this much beyond the DCM's, along its way
     capture_retarget_until: float = 0.6  # the landing spot follows the DCM until this share of the swing
     capture_dcm_gain: float = 1.0  # settling: the ZMP leads the DCM towards the feet's middle
     capture_settle_s: float = 0.4
