@@ -2,7 +2,7 @@
 strategy (walk/balance.py) keep the robot up where the walk alone falls.
 
 The issue's target (20 N from every direction, standing and mid-walk) is not met: bench/bench_sim.py measures
-the largest shove survived per direction (`push_survived_n`; standing 15-22 N, mid-walk 12-24 N). These tests
+the largest shove survived per direction (`push_survived_n`). These tests
 hold what is measured, on the bench's robot (seed 1, flat floor).
 """
 
@@ -37,8 +37,8 @@ def shove(f: DynamicFidelity, heading_deg: float, newtons: float, walking: bool 
 
 
 @pytest.mark.parametrize("heading", [0, 90, 180, 270])
-def test_standing_survives_12_n_from_four_directions(heading):
-    assert shove(DynamicFidelity(FLAT, seed=1), heading, 12.0)
+def test_standing_survives_15_n_from_four_directions(heading):
+    assert shove(DynamicFidelity(FLAT, seed=1), heading, 15.0)
 
 
 @pytest.mark.parametrize("heading", [0, 90, 180, 270])

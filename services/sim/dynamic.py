@@ -74,7 +74,8 @@ class DynamicFidelity:
         self.world.reset(pose, ball)
         self.controller.hold_stand()
         self.controller.estimator.reset(pose)
-        self.controller.stand_for(SETTLE_AFTER_RESET_S)
+        # put down, it settles onto the floor: no capture steps (its sensed DCM swings as it lands)
+        self.controller.stand_for(SETTLE_AFTER_RESET_S, capture=False)
 
     def act(self, move: Move, on_pose: OnPose | None = None, on_tick=None) -> ActResult:
         self.controller.halt.clear()  # a halt stops the action in progress, not a later one

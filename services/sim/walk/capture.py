@@ -270,7 +270,7 @@ class CaptureStep:
         self.com_z = float(s.com[2]) - z
         self.c, self.cd, self.omega = s.com[:2].copy(), s.vel[:2].copy(), s.omega
         self.R0 = s.trunk[:3, :3]
-        self.phase, self.t_settle = "settle", 0.0
+        self.phase, self.t_settle, self.goal = "settle", 0.0, None
 
     def _outside(self, s: Sensed) -> bool:
         """The sensed DCM is not well inside both soles (``capture_inside_m``): it cannot be stopped there."""
@@ -307,7 +307,10 @@ class CaptureStep:
             return True
         xi = self.c + self.cd / self.omega
         poly = hull(np.vstack([sole_corners(f, p.capture_zmp_margin) for f in self.feet]))
-        goal = sum(f[:2, :2] @ np.array([sum(SOLE_X) / 2, 0.0]) + f[:2, 3] for f in self.feet) / 2
+        if self.goal is None:  # the CoM comes to rest where the DCM is, kept well inside the feet
+            inner = hull(np.vstack([sole_corners(f, p.capture_settle_inside_m) for f in self.feet]))
+            self.goal = clamp_to_polygon(xi, inner)
+        goal = self.goal
         zmp = clamp_to_polygon(xi + p.capture_dcm_gain * (xi - goal), poly)
         self.c, self.cd = lipm(self.c, self.cd, zmp, self.omega, dt)
         k = max(0.0, 1.0 - self.t_settle / p.capture_settle_s)

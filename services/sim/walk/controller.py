@@ -89,9 +89,10 @@ class MoveToController:
         self.world.step(self.substeps)
         self.estimator.update()
 
-    def stand_for(self, seconds: float, on_tick: Callable[[float], None] | None = None) -> bool:
-        """Stand (the actuator targets held, the ankles balancing) for a while; True if the robot fell.
-        ``on_tick(t)`` is called every 10 ms with the time since the stand began (tests push there)."""
+    def stand_for(self, seconds: float, on_tick: Callable[[float], None] | None = None, capture: bool = True) -> bool:
+        """Stand (the actuator targets held, the ankles balancing, capture steps if ``capture``) for a
+        while; True if the robot fell. ``on_tick(t)`` is called every 10 ms with the time since the
+        stand began (tests push there)."""
         ctrl = self.world.data.ctrl
         base = ctrl.copy()
         balance, engaged = self.balance.enabled, False
@@ -104,7 +105,7 @@ class MoveToController:
             if balance and (engaged or self.balance.disturbed()):
                 engaged = True
                 ctrl[:] = base
-                if recoveries < self.p.capture_max_recoveries and self._dcm_escapes():
+                if capture and recoveries < self.p.capture_max_recoveries and self._dcm_escapes():
                     recoveries += 1  # beyond what the ankles can hold: step
                     fell = self._recover(base, on_tick, t0)[0]
                     if fell or self.world.time - t0 >= seconds:
