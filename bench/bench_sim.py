@@ -33,7 +33,10 @@ Every figure is printed beside its baseline measured in the same run:
    steps (the ankle strategy alone: the walk as it was before them), capture
    steps within the walk's force ranges (no burst at the stall torque), and
    neither capture steps nor the ankle strategy. ``push_survived_n_min`` is
-   the smallest over directions and phases. ``--only shoves`` runs this alone.
+   the smallest over directions and phases. ``push_survival_grid``: how many
+   of three robots (seeds 1-3) stay up at 10, 14, 18 and 22 N, per direction
+   and phase, with and without capture steps (survival is not monotone in
+   the force near the limit). ``--only shoves`` runs this alone.
 7. Get-up: falls from the front and from the back (shoved over standing and
    mid-walk, default floors), the robot's own get-up: ``getup_success_front``
    / ``_back`` (stood within two attempts) and the median sim seconds from the
@@ -242,10 +245,31 @@ def shove_section(resolution: float) -> dict:
     out = {"push_survived_n_min": min(min(v.values()) for v in shoves.values()), "push_survived_n": shoves}
     for name, params in SHOVE_BASELINES.items():
         out[f"push_survived_n_{name}"] = shove_table(resolution, params)
+    out["push_survival_grid"] = {"forces_n": list(GRID_FORCES), "robots": len(GRID_SEEDS),
+                                 "default": survival_grid(None), "without_capture_steps": survival_grid(
+                                     SHOVE_BASELINES["without_capture_steps"])}
     out["push_protocol"] = (f"{SHOVE_S} s at the torso, flat floor, friction 1; standing, or {SHOVE_AT_S} s into the "
                             "walk action (its third step); direction = the force's heading in the robot frame "
                             f"(0: pushed forwards, 90: to its left); bisection on the force to {resolution:g} N")
     out["push_measured"] = {"timestamp": now(), "load_average": os.getloadavg()[0]}
+    return out
+
+
+GRID_FORCES = (10.0, 14.0, 18.0, 22.0)
+GRID_SEEDS = (1, 2, 3)  # robots: their sensor noise and gyro bias differ
+
+
+def survival_grid(params: WalkParams | None) -> dict:
+    """How many of three robots survive each grid force, per phase and direction: survival is not
+    monotone in the force near the limit, and it depends on the sensor noise drawn."""
+    cfg = SimConfig(fidelity="dynamic", friction=(1.0, 1.0), slope_deg_max=0.0, recovery="reset_in_place")
+    out = {ph: {str(d): [0] * len(GRID_FORCES) for d in DIRECTIONS_DEG} for ph in ("standing", "walking")}
+    for seed in GRID_SEEDS:
+        fid = DynamicFidelity(cfg, seed=seed, params=params)
+        for phase in out:
+            for deg in DIRECTIONS_DEG:
+                for j, force in enumerate(GRID_FORCES):
+                    out[phase][str(deg)][j] += survives_shove(fid, phase, math.radians(deg), force)
     return out
 
 
@@ -430,6 +454,13 @@ def print_shoves(sec: dict) -> None:
         print(f"  {'phase':10}" + "".join(f"{d:>6}" for d in DIRECTIONS_DEG) + "   min")
         for phase, row in table.items():
             print(f"  {phase:10}" + "".join(f"{row[str(d)]:6.1f}" for d in DIRECTIONS_DEG) + f"{min(row.values()):6.1f}")
+    g = sec["push_survival_grid"]
+    print(f"robots of {g['robots']} still up at {', '.join(f'{f:g}' for f in g['forces_n'])} N (digits in that order)")
+    for name in ("default", "without_capture_steps"):
+        for phase, row in g[name].items():
+            print(f"  {name.replace('_', ' '):22} {phase:9}" + "".join(f"{''.join(map(str, row[str(d)])):>6}"
+                                                                   for d in DIRECTIONS_DEG))
+        print(f"  {'':22} total {sum(sum(sum(r) for r in t.values()) for t in g[name].values())}")
     print(f"push_survived_n_min {sec['push_survived_n_min']:.1f} N (target >= 20)")
 
 
