@@ -405,9 +405,14 @@ class DcmMonitor:
         self.rate = (0.0, 0.0)
 
     def departure(self) -> float:
-        a = self.p.capture_rate_alpha
+        """The DCM's departure in units of the trigger: beyond 1, a capture step is due (the forward part
+        against ``capture_trigger_m``, the sideways part against ``capture_trigger_lateral_m``: the walk
+        itself sways less sideways)."""
+        p, a = self.p, self.p.capture_rate_alpha
         pitch, roll = self.est.pitch_roll()
         wx, wy, _ = self.est.rate
         self.rate = ((1 - a) * self.rate[0] + a * wy, (1 - a) * self.rate[1] + a * wx)
         k = self.h / self.omega
-        return math.hypot(self.h * (pitch - self.ref[0]) + k * self.rate[0], self.h * (roll - self.ref[1]) + k * self.rate[1])
+        fwd = self.h * (pitch - self.ref[0]) + k * self.rate[0]
+        side = self.h * (roll - self.ref[1]) + k * self.rate[1]
+        return math.hypot(fwd / p.capture_trigger_m, side / p.capture_trigger_lateral_m)

@@ -213,7 +213,7 @@ class MoveToController:
 
     def _shoved(self) -> bool:
         """The DCM has left the plan (from the IMU): a capture step is due."""
-        return self.p.capture_trigger_m > 0 and self.monitor.departure() > self.p.capture_trigger_m
+        return self.p.capture_trigger_m > 0 and self.monitor.departure() > 1.0
 
     def _v_legs(self) -> np.ndarray:
         """The CoM velocity the legs are commanded now (plan frame): the walk's, or none standing."""

@@ -53,8 +53,10 @@ class WalkParams:
     ankle_trigger_rad_s: float = 1.0  # ... or this torso rate (settling after a walk: < 0.02 rad, 0.55 rad/s)
     # capture steps (walk/capture.py): a shove that sends the DCM away from the plan is caught by stepping.
     # While walking, the DCM's departure is judged from the IMU alone (a stiff robot pushed off its plan
-    # tips as one body: com_height * tilt + com_height / omega * rate); the nominal walk reaches 5.8 cm
+    # tips as one body: com_height * tilt + com_height / omega * rate), forwards and sideways; the unshoved walk
+    # never reached it in the bench's 1000 random actions (seed 0) and 0.94 of it at most in 300 more (seeds 7, 11)
     capture_trigger_m: float = 0.065  # 0 turns capture steps off
+    capture_trigger_lateral_m: float = 0.042  # ... sideways (the unshoved walk: 3.7 cm at most)
     capture_rate_alpha: float = 0.5  # low-pass of the gyro's rate per control period
     capture_standing_margin_m: float = -0.01  # standing: a step once the sensed DCM is this near the soles' edge
     capture_step_s: float = 0.20  # a step from the floor lands this long after it starts
