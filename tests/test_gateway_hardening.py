@@ -42,7 +42,9 @@ def gw(tmp_path_factory):
     cfg = loopback_config(ep)
     g = cfg.gateway
     g.certificate, g.private_key = str(certs / "gateway.pem"), str(certs / "gateway.key")
-    g.max_body_bytes, g.header_timeout_s, g.max_connections = 65536, 1.0, 24
+    # the default head timeout (10 s): a 1 s one cut this module's own TLS handshakes on a loaded machine
+    # (an access-log test's WebSocket, at load 8); the head-timeout test runs a gateway of its own
+    g.max_body_bytes, g.max_connections = 65536, 24
     tokens = {"operator": g.operator_token, "viewer": g.viewer_token}
     # the gateway is given only the hashes, as every written config holds them
     g.operator_token, g.viewer_token = (config_mod.hashed_token(t) for t in tokens.values())
@@ -142,21 +144,29 @@ def test_body_over_64_kib_is_refused_before_it_is_read(gw):
 
 
 def test_a_partial_header_is_dropped_after_the_header_timeout(gw):
-    port, timeout = gw["cfg"].gateway.port, gw["cfg"].gateway.header_timeout_s
-    with socket.create_connection(("127.0.0.1", port), timeout=10) as s:  # not even the TLS handshake
-        t0 = time.monotonic()
-        s.settimeout(timeout + 10)
-        assert s.recv(4096) == b""
-        assert time.monotonic() - t0 < timeout + 5
-    ctx = ssl.create_default_context(cafile=str(gw["certs"] / "ca.pem"))
-    with ctx.wrap_socket(socket.create_connection(("127.0.0.1", port), timeout=10), server_hostname="127.0.0.1") as s:
-        s.sendall(b"GET /healthz HTTP/1.1\r\nHost: x\r\nX-Slow: ")
-        t0 = time.monotonic()
-        s.settimeout(timeout + 10)
-        assert s.recv(4096) == b""  # closed, no answer
-        assert timeout * 0.8 <= time.monotonic() - t0 < timeout + 5
-    # a complete request on a fresh connection still works
-    assert gw["client"].get("/healthz").status_code == 200
+    cfg = loopback_config(gw["cfg"].bus.connect[0], namespace=gw["cfg"].bus.namespace)
+    cfg.gateway.certificate, cfg.gateway.private_key = gw["cfg"].gateway.certificate, gw["cfg"].gateway.private_key
+    timeout = cfg.gateway.header_timeout_s = 1.0
+    server = ServerThread(create_app(cfg, status_poll_s=0.5), cfg.gateway.port, cfg=cfg).start()
+    port = cfg.gateway.port
+    try:
+        with socket.create_connection(("127.0.0.1", port), timeout=10) as s:  # not even the TLS handshake
+            t0 = time.monotonic()
+            s.settimeout(timeout + 10)
+            assert s.recv(4096) == b""
+            assert time.monotonic() - t0 < timeout + 5
+        ctx = ca_context(gw)
+        with ctx.wrap_socket(socket.create_connection(("127.0.0.1", port), timeout=10),
+                             server_hostname="127.0.0.1") as s:
+            s.sendall(b"GET /healthz HTTP/1.1\r\nHost: x\r\nX-Slow: ")
+            t0 = time.monotonic()
+            s.settimeout(timeout + 10)
+            assert s.recv(4096) == b""  # closed, no answer
+            assert timeout * 0.8 <= time.monotonic() - t0 < timeout + 5
+        # a complete request on a fresh connection still works
+        assert httpx.get(server.url + "/healthz", verify=ctx, timeout=10).status_code == 200
+    finally:
+        server.stop()
 
 
 def test_connections_beyond_the_limit_get_503(gw):

@@ -39,8 +39,18 @@ def assert_store_matches_sim_log(stack: Stack) -> int:
         pass  # the assertions below show what differs
     executed, stored, n_rows = executed_and_stored(stack)
     assert len(stored) == n_rows, "duplicate transitions in the learner's store"
-    assert stored == executed
+    missing = sorted(k for k in executed if k not in stored)
+    extra = sorted(k for k in stored if k not in executed)
+    changed = sorted(k for k in executed if k in stored and stored[k] != executed[k])
+    assert not (missing or extra or changed), (
+        f"{stack.data_dir.name}: executed, not stored {missing[:5]} ({len(missing)}); stored, not executed "
+        f"{extra[:5]} ({len(extra)}); another action {changed[:5]}; the learner's log: {log_tail(stack, 'learner')}")
     return n_rows
+
+
+def log_tail(stack: Stack, service: str, lines: int = 5) -> list[str]:
+    path = stack.data_dir / f"{service}.log"
+    return path.read_text(errors="replace").splitlines()[-lines:] if path.exists() else []
 
 
 def teach(stack: Stack, episodes: int) -> list[dict]:
