@@ -355,8 +355,14 @@ async def _operator_steps(host: str, port: int, n: int, bus, echo: Echo, rounds:
         turn = zenoh_steps(turn, per_round // 2 + (warm if r == 0 else 0))
         if r == 0:
             del direct[:warm]
-        while not frames.empty():  # the backbone steps' frames
-            frames.get_nowait()
+        # The backbone steps' frames still reach the WebSocket after their last reply: skip them up to the
+        # turn the backbone round ended on (a stale turn would be refused as another step or episode).
+        while True:
+            _, f = await asyncio.wait_for(frames.get(), 10)
+            d = f.get("data") or {}
+            if (f["kind"] == "event" and d.get("type") == "turn" and d.get("who") == "operator"
+                    and (d["episode_id"], d["step"]) == (turn["episode_id"], turn["step"])):
+                break
     conn[1].close()
     steps, replies, turns = steps[warm:], replies[warm:], turns[warm:]
     return {"rounds": rounds, "zenoh_rtt_ms_p50": pct(rtt, 0.5), "zenoh_rtt_ms_p99": pct(rtt, 0.99),
@@ -490,7 +496,8 @@ def main() -> None:
                   f"{out['operator_step_ms_p99']:.2f} ms ({ratio:.1f} x rtt); backbone alone "
                   f"{out['zenoh_step_ms_p50']:.2f}/{out['zenoh_step_ms_p99']:.2f} ms; http reply {out['http_reply_ms_p50']:.2f} ms; "
                   f"load {os.getloadavg()[0]:.1f}")
-            print("CPU ms per operator step: " + ", ".join(f"{k} {v:.2f}" for k, v in out["cpu_ms_per_operator_step"].items()))
+            print("CPU ms per operator step: " + ", ".join(f"{k} {v:.2f}" for k, v in out["cpu_ms_per_operator_step"].items())
+                  + f" (sum {sum(out['cpu_ms_per_operator_step'].values()):.2f}); refused {out['refused']}")
             return
         cfg, router, sup = make_stack(("gateway",), ["sim.display_hz=30"], Path(tmp) / "fanout")
         try:
