@@ -7,7 +7,11 @@
    the gateway's WebSocket; median and p99 over >= 1000 steps. Every
    service is its own process, as in `make up`. Also the backbone alone
    (the same step with the command and the result over Zenoh). The three
-   are measured in alternating rounds: the machine's speed drifts.
+   are measured in alternating rounds: the machine's speed drifts. Each
+   round also times steps and round trips paced as an operator's are (the
+   next one 50 ms after the last): on this kind of VM an idle process wakes
+   slowly, so a paced step costs more than a back-to-back one, and so does
+   its baseline.
 3. Fan-out: a gateway process streams sim states published at 30 Hz to N
    viewers (in another process); per N, delivery latency p50/p99 (publish to
    receipt) and the share of frames delivered. ``viewers_at_30hz`` is the
@@ -35,6 +39,10 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results"
 OP_TOKEN, VIEW_TOKEN = "bench-operator", "bench-viewer"
+# The paced rounds: an operator's next command 50 ms after the turn (a fast hand or a script), so every
+# process is idle when the command comes, as between a person's clicks. Back to back, each step's tail
+# (the turn, the outbox, the learner's ingest) and the next step overlap and the caches stay hot.
+OPERATOR_GAP_S = 0.05
 
 
 def cpu_s(pid: int) -> float:
@@ -214,9 +222,11 @@ class Echo:
             time.sleep(0.05)
         self.rtt(50)  # warm-up
 
-    def rtt(self, n: int) -> list[float]:
+    def rtt(self, n: int, gap_s: float = 0.0) -> list[float]:
         out = []
         for _ in range(n):
+            if gap_s:
+                time.sleep(gap_s)
             t0 = time.perf_counter()
             replies = list(self.bus.session.get(self.key, payload=self.payload, timeout=5.0))
             dt = time.perf_counter() - t0
@@ -241,7 +251,7 @@ class _Stream(_Viewer):
         self.frames.put_nowait((time.perf_counter(), json.loads(payload)))
 
 
-# Long (~110 lines): one event loop's state (sockets, frame parser, three interleaved timings) shared by closures.
+# Long (~160 lines): one event loop's state (sockets, frame parser, four interleaved timings) shared by closures.
 async def _operator_steps(host: str, port: int, n: int, bus, echo: Echo, rounds: int, pids: dict) -> dict:
     """One asyncio loop, no threads: raw HTTP/1.1 keep-alive for commands, raw WebSocket for frames.
 
@@ -293,10 +303,44 @@ async def _operator_steps(host: str, port: int, n: int, bus, echo: Echo, rounds:
     status, body = await post("/api/episode/start")
     assert status == 200, body
     turn = await next_turn()
-    rtt, steps, replies, turns, refused, direct = [], [], [], [], 0, []
-    cpu = dict.fromkeys(pids, 0.0)
     actions = (0, 1, 0, 2)
     i = 0
+
+    async def http_steps(k: int, gap_s: float, out: dict) -> None:
+        """k operator steps, each ``gap_s`` after the previous step's next turn (0: back to back)."""
+        nonlocal turn, i
+        cpu0 = {name: cpu_s(pid) for name, pid in pids.items()}
+        for _ in range(k):
+            if gap_s:
+                await asyncio.sleep(gap_s)
+            t0 = time.perf_counter()
+            status, body = await post("/api/command", {"episode_id": turn["episode_id"], "step": turn["step"],
+                                                       "action": actions[i % 4]})
+            t_reply = time.perf_counter()
+            i += 1
+            if status != 200:
+                out["refused"] += 1
+                turn = await next_turn()
+                continue
+            # The resulting state: the sim's state frame or the arbiter's step event (which carries the
+            # same state), whichever reaches the WebSocket first (two publishers: no order between them).
+            t_step, seq, seen = None, None, {}
+            while True:
+                t, f = await asyncio.wait_for(frames.get(), 10)
+                d = f.get("data") or {}
+                if f["kind"] == "state" and not d.get("walking"):
+                    seen[d["seq"]] = t
+                elif f["kind"] == "event" and d.get("type") == "step" and d.get("step") == turn["step"]:
+                    t_step, seq = t, d["state"]["seq"]
+                elif t_step is not None and f["kind"] == "event" and d.get("type") == "turn" and d.get("who") == "operator":
+                    turn = d
+                    break
+            out["steps"].append(1000 * (min(t_step, seen.get(seq, t_step)) - t0))
+            out["replies"].append(1000 * (t_reply - t0))
+            out["turns"].append(1000 * (t - t0))
+        for name, pid in pids.items():
+            out["cpu"][name] += cpu_s(pid) - cpu0[name]
+        out["n"] += k
 
     def zenoh_steps(turn: dict, k: int) -> dict:
         zq: queue.Queue = queue.Queue()
@@ -320,38 +364,19 @@ async def _operator_steps(host: str, port: int, n: int, bus, echo: Echo, rounds:
         sub.undeclare()
         return turn
 
+    def regime() -> dict:
+        return {"steps": [], "replies": [], "turns": [], "refused": 0, "n": 0, "cpu": dict.fromkeys(pids, 0.0)}
+
+    rtt, rtt_paced, direct = [], [], []
+    hot, paced = regime(), regime()
     per_round, warm = -(-n // rounds), 20  # the first round's first 20 steps warm up (caches, the episode's set-up)
+    per_paced = max(10, per_round // 4)
     for r in range(rounds):
         rtt += echo.rtt(2 * per_round)
-        cpu0 = {k: cpu_s(pid) for k, pid in pids.items()}
-        for _ in range(per_round + (warm if r == 0 else 0)):
-            t0 = time.perf_counter()
-            status, body = await post("/api/command", {"episode_id": turn["episode_id"], "step": turn["step"],
-                                                       "action": actions[i % 4]})
-            t_reply = time.perf_counter()
-            i += 1
-            if status != 200:
-                refused += 1
-                turn = await next_turn()
-                continue
-            # The resulting state: the sim's state frame or the arbiter's step event (which carries the
-            # same state), whichever reaches the WebSocket first (two publishers: no order between them).
-            t_step, seq, seen = None, None, {}
-            while True:
-                t, f = await asyncio.wait_for(frames.get(), 10)
-                d = f.get("data") or {}
-                if f["kind"] == "state" and not d.get("walking"):
-                    seen[d["seq"]] = t
-                elif f["kind"] == "event" and d.get("type") == "step" and d.get("step") == turn["step"]:
-                    t_step, seq = t, d["state"]["seq"]
-                elif t_step is not None and f["kind"] == "event" and d.get("type") == "turn" and d.get("who") == "operator":
-                    turn = d
-                    break
-            steps.append(1000 * (min(t_step, seen.get(seq, t_step)) - t0))
-            replies.append(1000 * (t_reply - t0))
-            turns.append(1000 * (t - t0))
-        for k, pid in pids.items():
-            cpu[k] += cpu_s(pid) - cpu0[k]
+        await http_steps(per_round + (warm if r == 0 else 0), 0.0, hot)
+        if r == 0:
+            for key in ("steps", "replies", "turns"):
+                del hot[key][:warm]
         turn = zenoh_steps(turn, per_round // 2 + (warm if r == 0 else 0))
         if r == 0:
             del direct[:warm]
@@ -363,16 +388,31 @@ async def _operator_steps(host: str, port: int, n: int, bus, echo: Echo, rounds:
             if (f["kind"] == "event" and d.get("type") == "turn" and d.get("who") == "operator"
                     and (d["episode_id"], d["step"]) == (turn["episode_id"], turn["step"])):
                 break
+        rtt_paced += echo.rtt(per_paced, gap_s=OPERATOR_GAP_S)
+        await http_steps(per_paced, OPERATOR_GAP_S, paced)
     conn[1].close()
-    steps, replies, turns = steps[warm:], replies[warm:], turns[warm:]
-    return {"rounds": rounds, "zenoh_rtt_ms_p50": pct(rtt, 0.5), "zenoh_rtt_ms_p99": pct(rtt, 0.99),
-            "zenoh_rtts": len(rtt), "steps": len(steps), "refused": refused,
-            "zenoh_step_ms_p50": pct(direct, 0.5), "zenoh_step_ms_p99": pct(direct, 0.99), "zenoh_steps": len(direct),
-            "operator_step_ms_p50": pct(steps, 0.5), "operator_step_ms_p99": pct(steps, 0.99),
-            "operator_step_ms_mean": statistics.fmean(steps),
-            "http_reply_ms_p50": pct(replies, 0.5), "http_reply_ms_p99": pct(replies, 0.99),
-            "next_turn_ms_p50": pct(turns, 0.5), "next_turn_ms_p99": pct(turns, 0.99),
-            "cpu_ms_per_operator_step": {k: round(1000 * v / (len(steps) + warm), 3) for k, v in cpu.items()}}
+
+    def figures(prefix: str, reg: dict) -> dict:
+        return {f"{prefix}_ms_p50": pct(reg["steps"], 0.5), f"{prefix}_ms_p99": pct(reg["steps"], 0.99),
+                f"{prefix}_ms_mean": statistics.fmean(reg["steps"]),
+                f"{prefix}_steps": len(reg["steps"]), f"{prefix}_refused": reg["refused"],
+                f"{prefix}_http_reply_ms_p50": pct(reg["replies"], 0.5),
+                f"{prefix}_next_turn_ms_p50": pct(reg["turns"], 0.5),
+                f"cpu_ms_per_{prefix}": {k: round(1000 * v / reg["n"], 3) for k, v in reg["cpu"].items()}}
+
+    out = {"rounds": rounds, "zenoh_rtt_ms_p50": pct(rtt, 0.5), "zenoh_rtt_ms_p99": pct(rtt, 0.99),
+           "zenoh_rtts": len(rtt), "steps": len(hot["steps"]), "refused": hot["refused"],
+           "zenoh_step_ms_p50": pct(direct, 0.5), "zenoh_step_ms_p99": pct(direct, 0.99), "zenoh_steps": len(direct),
+           "operator_step_ms_p50": pct(hot["steps"], 0.5), "operator_step_ms_p99": pct(hot["steps"], 0.99),
+           "operator_step_ms_mean": statistics.fmean(hot["steps"]),
+           "http_reply_ms_p50": pct(hot["replies"], 0.5), "http_reply_ms_p99": pct(hot["replies"], 0.99),
+           "next_turn_ms_p50": pct(hot["turns"], 0.5), "next_turn_ms_p99": pct(hot["turns"], 0.99),
+           "cpu_ms_per_operator_step": {k: round(1000 * v / hot["n"], 3) for k, v in hot["cpu"].items()},
+           "operator_gap_ms": 1000 * OPERATOR_GAP_S,
+           "zenoh_rtt_paced_ms_p50": pct(rtt_paced, 0.5), "zenoh_rtt_paced_ms_p99": pct(rtt_paced, 0.99)}
+    out.update(figures("operator_step_paced", paced))
+    out["operator_step_paced_vs_zenoh_rtt_paced"] = out["operator_step_paced_ms_p50"] / out["zenoh_rtt_paced_ms_p50"]
+    return out
 
 
 def operator_steps(cfg, sup, n: int, rounds: int) -> dict:
@@ -455,6 +495,30 @@ def fanout(cfg, levels, seconds: float, hz: float = 30.0) -> list[dict]:
     return rows
 
 
+def summary(out: dict) -> list[str]:
+    """The operator step's rows of the table: back to back and at an operator's pace, each beside its baseline."""
+    cpu, cpu_paced = out["cpu_ms_per_operator_step"], out["cpu_ms_per_operator_step_paced"]
+    gap = out["operator_gap_ms"]
+    return [
+        "| figure | back to back | paced (next command %.0f ms after the turn) | target |" % gap,
+        "|---|---|---|---|",
+        f"| bare Zenoh RTT p50 (baseline) | {out['zenoh_rtt_ms_p50']:.3f} ms | {out['zenoh_rtt_paced_ms_p50']:.3f} ms | |",
+        f"| operator step p50 | {out['operator_step_ms_p50']:.2f} ms | {out['operator_step_paced_ms_p50']:.2f} ms | <= 5 ms |",
+        f"| operator step p99 | {out['operator_step_ms_p99']:.2f} ms | {out['operator_step_paced_ms_p99']:.2f} ms | <= 20 ms |",
+        f"| step / RTT | {out['operator_step_ms_p50'] / out['zenoh_rtt_ms_p50']:.1f} x | "
+        f"{out['operator_step_paced_vs_zenoh_rtt_paced']:.1f} x | <= 8 x |",
+        f"| HTTP reply p50 | {out['http_reply_ms_p50']:.2f} ms | {out['operator_step_paced_http_reply_ms_p50']:.2f} ms | |",
+        f"| CPU per step, all processes | {sum(cpu.values()):.2f} ms | {sum(cpu_paced.values()):.2f} ms | |",
+        f"| steps (refused) | {out['steps']} ({out['refused']}) | {out['operator_step_paced_steps']} "
+        f"({out['operator_step_paced_refused']}) | |",
+        f"| the step without the gateway p50 / p99 | {out['zenoh_step_ms_p50']:.2f} / {out['zenoh_step_ms_p99']:.2f} ms "
+        "| | backbone alone |",
+        "CPU ms per step back to back: " + ", ".join(f"{k} {v:.2f}" for k, v in cpu.items()),
+        "CPU ms per step paced: " + ", ".join(f"{k} {v:.2f}" for k, v in cpu_paced.items()),
+        f"(load average {os.getloadavg()[0]:.1f} now, {os.cpu_count()} CPUs)",
+    ]
+
+
 # Long (74 lines): the benchmark's table, row by row, in the order it prints; each row a few lines.
 def main() -> None:
     ap = argparse.ArgumentParser()
@@ -491,13 +555,8 @@ def main() -> None:
             sup.stop()
             router.close()
         if args.step_only:
-            ratio = out["operator_step_ms_p50"] / out["zenoh_rtt_ms_p50"]
-            print(f"zenoh rtt p50 {out['zenoh_rtt_ms_p50']:.3f} ms; operator step p50/p99 {out['operator_step_ms_p50']:.2f}/"
-                  f"{out['operator_step_ms_p99']:.2f} ms ({ratio:.1f} x rtt); backbone alone "
-                  f"{out['zenoh_step_ms_p50']:.2f}/{out['zenoh_step_ms_p99']:.2f} ms; http reply {out['http_reply_ms_p50']:.2f} ms; "
-                  f"load {os.getloadavg()[0]:.1f}")
-            print("CPU ms per operator step: " + ", ".join(f"{k} {v:.2f}" for k, v in out["cpu_ms_per_operator_step"].items())
-                  + f" (sum {sum(out['cpu_ms_per_operator_step'].values()):.2f}); refused {out['refused']}")
+            for line in summary(out):
+                print(line)
             return
         cfg, router, sup = make_stack(("gateway",), ["sim.display_hz=30"], Path(tmp) / "fanout")
         try:
@@ -514,19 +573,10 @@ def main() -> None:
     out["operator_step_vs_zenoh_rtt"] = out["operator_step_ms_p50"] / out["zenoh_rtt_ms_p50"]
     out["targets"] = {"operator_step_ms_p50": 5.0, "operator_step_ms_p99": 20.0, "viewers_at_30hz": 200}
 
-    print("\n| figure | value | baseline / target |")
-    print("|---|---|---|")
-    print(f"| bare Zenoh RTT p50 / p99 | {out['zenoh_rtt_ms_p50']:.3f} / {out['zenoh_rtt_ms_p99']:.3f} ms | baseline |")
-    print(f"| operator step p50 | {out['operator_step_ms_p50']:.2f} ms | target <= 5 ms; "
-          f"{out['operator_step_vs_zenoh_rtt']:.1f} x Zenoh RTT |")
-    print(f"| operator step p99 | {out['operator_step_ms_p99']:.2f} ms | target <= 20 ms |")
-    print(f"| same step without the gateway p50 / p99 | {out['zenoh_step_ms_p50']:.2f} / {out['zenoh_step_ms_p99']:.2f} ms "
-          f"| backbone alone (arbiter, sim, SQLite) |")
-    print(f"| HTTP reply p50 (accepted) | {out['http_reply_ms_p50']:.2f} ms | |")
-    cpu = out["cpu_ms_per_operator_step"]
-    print(f"| CPU per operator step | {sum(cpu.values()):.2f} ms: " + ", ".join(f"{k} {v:.2f}" for k, v in cpu.items())
-          + f" | {os.cpu_count()} CPUs |")
-    print(f"| viewers at 30 Hz | {out['viewers_at_30hz']} (tested up to {out['viewers_tested_max']}) | target >= 200 |")
+    print()
+    for line in summary(out):
+        print(line)
+    print(f"viewers at 30 Hz: {out['viewers_at_30hz']} (tested up to {out['viewers_tested_max']}; target >= 200)")
     print(f"(load average {out['load_average_at_start'][0]:.1f} at the start, {out['load_average_at_end'][0]:.1f} at the end, "
           f"{os.cpu_count()} CPUs: tail latencies follow the machine's load)")
     RESULTS.mkdir(exist_ok=True)
