@@ -9,7 +9,7 @@
    (the same step with the command and the result over Zenoh). The three
    are measured in alternating rounds: the machine's speed drifts. Each
    round also times steps and round trips paced as an operator's are (the
-   next one 50 ms after the last): on this kind of VM an idle process wakes
+   next one 200 ms after the last): on this kind of VM an idle process wakes
    slowly, so a paced step costs more than a back-to-back one, and so does
    its baseline.
 3. Fan-out: a gateway process streams sim states published at 30 Hz to N
@@ -39,10 +39,10 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results"
 OP_TOKEN, VIEW_TOKEN = "bench-operator", "bench-viewer"
-# The paced rounds: an operator's next command 50 ms after the turn (a fast hand or a script), so every
-# process is idle when the command comes, as between a person's clicks. Back to back, each step's tail
-# (the turn, the outbox, the learner's ingest) and the next step overlap and the caches stay hot.
-OPERATOR_GAP_S = 0.05
+# The paced rounds: an operator's next command 200 ms after the turn (a quick person), so every process
+# is idle when the command comes, as between a person's clicks. Back to back, each step's tail (the turn,
+# the outbox 50 ms later, the learner's ingest) and the next step overlap, and the caches stay hot.
+OPERATOR_GAP_S = 0.2
 
 
 def cpu_s(pid: int) -> float:
@@ -370,7 +370,7 @@ async def _operator_steps(host: str, port: int, n: int, bus, echo: Echo, rounds:
     rtt, rtt_paced, direct = [], [], []
     hot, paced = regime(), regime()
     per_round, warm = -(-n // rounds), 20  # the first round's first 20 steps warm up (caches, the episode's set-up)
-    per_paced = max(10, per_round // 4)
+    per_paced = max(10, per_round // 8)
     for r in range(rounds):
         rtt += echo.rtt(2 * per_round)
         await http_steps(per_round + (warm if r == 0 else 0), 0.0, hot)
