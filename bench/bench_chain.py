@@ -190,7 +190,6 @@ def viewers_main(url: str, n: int) -> None:
 
 def make_stack(services, sets, data_dir):
     from teleolearn import config as config_mod
-    from teleolearn.bus import open_router
     from teleolearn.deploy.supervisor import Supervisor, free_port
 
     port = free_port()
@@ -200,10 +199,11 @@ def make_stack(services, sets, data_dir):
     cfg.gateway.host = "127.0.0.1"
     cfg.gateway.port = free_port()
     cfg.gateway.operator_token, cfg.gateway.viewer_token = OP_TOKEN, VIEW_TOKEN
-    router = open_router(cfg.bus.connect)
-    sup = Supervisor(cfg, data_dir, services, start_router=False, quiet=True)
+    # The router in its own process, as `make up` runs it (in this process it would share its threads'
+    # CPUs with the client's, and a round trip would cross one process fewer than the operator's hops do).
+    sup = Supervisor(cfg, data_dir, services, quiet=True)
     sup.start(timeout=60)
-    return cfg, router, sup
+    return cfg, sup
 
 
 class Echo:
@@ -420,7 +420,7 @@ def operator_steps(cfg, sup, n: int, rounds: int) -> dict:
 
     bus = Bus(cfg.bus, "bench-operator")
     echo = Echo(cfg, bus)
-    pids = {name: ch.proc.pid for name, ch in sup.children.items()} | {"bench (router, client)": os.getpid()}
+    pids = {name: ch.proc.pid for name, ch in sup.children.items()} | {"bench (client)": os.getpid()}
     try:
         return asyncio.run(_operator_steps(cfg.gateway.host, cfg.gateway.port, n, bus, echo, rounds, pids))
     finally:
@@ -545,7 +545,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         sets = ["sim.fidelity=kinematic", "sim.pace=fast", "arbiter.schedule=operator", "learner.train=false",
                 "eval.enabled=false"]  # episodes of the default 100 steps: the robot stays inside the world
-        cfg, router, sup = make_stack(("sim", "learner", "arbiter", "gateway"), sets, Path(tmp) / "chain")
+        cfg, sup = make_stack(("sim", "learner", "arbiter", "gateway"), sets, Path(tmp) / "chain")
         try:
             print(f"operator step x{n_steps}: HTTP command -> gateway -> arbiter -> sim (kinematic, fast) -> "
                   f"state on the WebSocket, in {args.rounds} rounds, each beside the bare Zenoh round trip (query/"
@@ -553,18 +553,16 @@ def main() -> None:
             out.update(operator_steps(cfg, sup, n_steps, args.rounds))
         finally:
             sup.stop()
-            router.close()
         if args.step_only:
             for line in summary(out):
                 print(line)
             return
-        cfg, router, sup = make_stack(("gateway",), ["sim.display_hz=30"], Path(tmp) / "fanout")
+        cfg, sup = make_stack(("gateway",), ["sim.display_hz=30"], Path(tmp) / "fanout")
         try:
             print("WebSocket fan-out at 30 Hz (states published on the bus, viewers in another process):", flush=True)
             rows = fanout(cfg, levels, seconds)
         finally:
             sup.stop()
-            router.close()
     out["fanout_30hz"] = rows
     out["load_average_at_end"] = os.getloadavg()
     passing = [r["viewers"] for r in rows if r.get("ok")]
