@@ -37,8 +37,8 @@ def shove(f: DynamicFidelity, heading_deg: float, newtons: float, walking: bool 
 
 
 @pytest.mark.parametrize("heading", [0, 90, 180, 270])
-def test_standing_survives_15_n_from_four_directions(heading):
-    assert shove(DynamicFidelity(FLAT, seed=1), heading, 15.0)
+def test_standing_survives_18_n_from_four_directions(heading):
+    assert shove(DynamicFidelity(FLAT, seed=1), heading, 18.0)
 
 
 @pytest.mark.parametrize("heading", [0, 90, 180, 270])
@@ -56,6 +56,13 @@ def test_capture_steps_catch_a_shove_the_walk_alone_does_not():
 def test_standing_capture_step_catches_what_the_ankles_do_not():
     assert shove(DynamicFidelity(FLAT, seed=1), 180, 12.0)  # pushed backwards standing at 12 N
     assert not shove(DynamicFidelity(FLAT, seed=1, params=NO_CAPTURE_STEPS), 180, 12.0)
+
+
+def test_a_swing_foot_the_fsrs_feel_on_the_floor_has_landed():
+    # pushed backwards standing at 17 N: the stepping foot meets the floor early; ending the swing there
+    # keeps it down, the swing's arc to the end lifts the loaded foot again
+    assert shove(DynamicFidelity(FLAT, seed=1), 180, 17.0)
+    assert not shove(DynamicFidelity(FLAT, seed=1, params=WalkParams(capture_touch_n=math.inf)), 180, 17.0)
 
 
 def test_the_ankle_strategy_survives_a_shove_the_stiff_stand_does_not():

@@ -257,7 +257,9 @@ class CaptureStep:
         feet = [None, None]
         feet[self.support], feet[self.swing] = self.ik_support, ik_foot
         self.engine.track_trunk(feet[0], feet[1], self.ik_trunk)
-        if tau >= 1.0:
+        # down: at the planned time, or once the FSRs feel the floor in the swing's second half (a body tipped
+        # towards the landing side meets the floor early, and the swing's arc would lift the loaded foot again)
+        if tau >= 1.0 or (tau >= self.p.capture_touch_tau and self.est.loads()[self.swing] > self.p.capture_touch_n):
             self._landed()
 
     def _landed(self) -> None:

@@ -70,6 +70,8 @@ class WalkParams:
     capture_width_max_m: float = 0.20
     capture_foot_height_m: float = 0.015
     capture_retarget_until: float = 0.6  # the landing spot follows the DCM until this share of the swing
+    capture_touch_tau: float = 0.5  # from this share of the swing on, a swing foot the FSRs feel ...
+    capture_touch_n: float = 20.0  # ... carrying this much (N) has landed
     capture_dcm_gain: float = 1.0  # settling: the ZMP leads the DCM towards the feet's middle
     capture_settle_s: float = 0.4
     capture_settle_inside_m: float = 0.05  # settling: the CoM stops over the DCM, this far inside the soles
