@@ -31,12 +31,14 @@ Every figure is printed beside its baseline measured in the same run:
    (8 headings) and phase (standing; mid-walk, 1 s into the walk action),
    by bisection on the force. Baselines in the same run: without capture
    steps (the ankle strategy alone: the walk as it was before them), capture
-   steps within the walk's force ranges (no burst at the stall torque), and
-   neither capture steps nor the ankle strategy. ``push_survived_n_min`` is
-   the smallest over directions and phases. ``push_survival_grid``: how many
-   of three robots (seeds 1-3) stay up at 10, 14, 18 and 22 N, per direction
-   and phase, with and without capture steps (survival is not monotone in
-   the force near the limit). ``--only shoves`` runs this alone.
+   steps within the walk's force ranges (no burst at the stall torque),
+   neither capture steps nor the ankle strategy, and capture steps whose
+   swing ignores the FSRs (``without_touch_down``: a swing foot lands only at
+   its planned time). ``push_survived_n_min`` is the smallest over
+   directions and phases. ``push_survival_grid``: how many of three robots
+   (seeds 1-3) stay up at 10, 14, 18 and 22 N, per direction and phase, by
+   default, without capture steps and without touch-down (survival is not
+   monotone in the force near the limit). ``--only shoves`` runs this alone.
 7. Get-up: falls from the front and from the back (shoved over standing and
    mid-walk, default floors), the robot's own get-up: ``getup_success_front``
    / ``_back`` (stood within two attempts) and the median sim seconds from the
@@ -236,7 +238,9 @@ SHOVE_BASELINES = {
     "without_capture_steps": WalkParams(capture_trigger_m=0.0),
     "without_full_torque": WalkParams(capture_full_torque=False),
     "without_balance": WalkParams(capture_trigger_m=0.0, ankle_pitch_kp=0.0, ankle_pitch_kd=0.0),
+    "without_touch_down": WalkParams(capture_touch_n=math.inf),
 }
+GRID_BASELINES = ("without_capture_steps", "without_touch_down")
 
 
 def shove_section(resolution: float) -> dict:
@@ -245,9 +249,9 @@ def shove_section(resolution: float) -> dict:
     out = {"push_survived_n_min": min(min(v.values()) for v in shoves.values()), "push_survived_n": shoves}
     for name, params in SHOVE_BASELINES.items():
         out[f"push_survived_n_{name}"] = shove_table(resolution, params)
-    out["push_survival_grid"] = {"forces_n": list(GRID_FORCES), "robots": len(GRID_SEEDS),
-                                 "default": survival_grid(None), "without_capture_steps": survival_grid(
-                                     SHOVE_BASELINES["without_capture_steps"])}
+    out["push_survival_grid"] = {"forces_n": list(GRID_FORCES), "robots": len(GRID_SEEDS), "default": survival_grid(None)}
+    for name in GRID_BASELINES:
+        out["push_survival_grid"][name] = survival_grid(SHOVE_BASELINES[name])
     out["push_protocol"] = (f"{SHOVE_S} s at the torso, flat floor, friction 1; standing, or {SHOVE_AT_S} s into the "
                             "walk action (its third step); direction = the force's heading in the robot frame "
                             f"(0: pushed forwards, 90: to its left); bisection on the force to {resolution:g} N")
@@ -456,7 +460,7 @@ def print_shoves(sec: dict) -> None:
             print(f"  {phase:10}" + "".join(f"{row[str(d)]:6.1f}" for d in DIRECTIONS_DEG) + f"{min(row.values()):6.1f}")
     g = sec["push_survival_grid"]
     print(f"robots of {g['robots']} still up at {', '.join(f'{f:g}' for f in g['forces_n'])} N (digits in that order)")
-    for name in ("default", "without_capture_steps"):
+    for name in ("default",) + GRID_BASELINES:
         for phase, row in g[name].items():
             print(f"  {name.replace('_', ' '):22} {phase:9}" + "".join(f"{''.join(map(str, row[str(d)])):>6}"
                                                                    for d in DIRECTIONS_DEG))
