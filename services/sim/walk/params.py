@@ -56,8 +56,9 @@ class WalkParams:
     # tips as one body: com_height * tilt + com_height / omega * rate), forwards and sideways; the unshoved walk
     # never reached it in the bench's 1000 random actions (seed 0) and 0.94 of it at most in 300 more (seeds 7, 11)
     capture_trigger_m: float = 0.065  # 0 turns capture steps off
-    # ... sideways: as forwards (4.2 cm fired on unshoved sideways walks, 0.2 m to the left: 3 capture steps in 60,
-    # and one of the bench's three-way walks fell after one; the thesis actions sway 3.7 cm at most)
+    # ... sideways: as forwards (4.2 cm fired on unshoved sideways walks, 0.2 m to the left: the bench's three-way
+    # table took a capture step and fell after it open loop and with the estimator, 1 walk in 20 each; at 6.5 cm
+    # none of its 300 unshoved walks steps; the thesis actions sway 3.7 cm at most)
     capture_trigger_lateral_m: float = 0.065
     capture_rate_alpha: float = 0.5  # low-pass of the gyro's rate per control period
     capture_standing_margin_m: float = -0.01  # standing: a step once the sensed DCM is this near the soles' edge
