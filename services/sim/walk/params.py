@@ -56,10 +56,12 @@ class WalkParams:
     # tips as one body: com_height * tilt + com_height / omega * rate), forwards and sideways; the unshoved walk
     # never reached it in the bench's 1000 random actions (seed 0) and 0.94 of it at most in 300 more (seeds 7, 11)
     capture_trigger_m: float = 0.065  # 0 turns capture steps off
-    # ... sideways: as forwards (4.2 cm fired on unshoved sideways walks, 0.2 m to the left: the bench's three-way
-    # table took a capture step and fell after it open loop and with the estimator, 1 walk in 20 each; at 6.5 cm
-    # none of its 300 unshoved walks steps; the thesis actions sway 3.7 cm at most)
-    capture_trigger_lateral_m: float = 0.065
+    # ... sideways (4.2 cm fired on unshoved sideways walks, 0.2 m to the left: the bench's three-way table took
+    # a capture step and fell after it open loop and with the estimator, 1 walk in 20 each; unshoved walks sway
+    # 4.6 cm at most sideways, 6.1 forwards, and reach 0.95 of the trigger at 5 cm: 1080 walks, seeds 1-3, the
+    # five moves and 0.2 m to the right; a 6-robot grid mid-walk at 12-18 N: 262 of 336 up at 5 cm,
+    # 250 at 6.5 cm, 257 at 4.2 cm)
+    capture_trigger_lateral_m: float = 0.05
     capture_rate_alpha: float = 0.5  # low-pass of the gyro's rate per control period
     capture_standing_margin_m: float = -0.01  # standing: a step once the sensed DCM is this near the soles' edge
     capture_step_s: float = 0.20  # a step from the floor lands this long after it starts
