@@ -34,10 +34,13 @@ Every figure is printed beside its baseline measured in the same run:
    steps within the walk's force ranges (no burst at the stall torque),
    neither capture steps nor the ankle strategy, and capture steps whose
    swing ignores the FSRs (``without_touch_down``: a swing foot lands only at
-   its planned time). ``push_survived_n_min`` is the smallest over
+   its planned time), and neither the arms swung out nor the ankles rolled
+   against a sideways tilt (``without_arms_and_ankle_roll``).
+   ``push_survived_n_min`` is the smallest over
    directions and phases. ``push_survival_grid``: how many of three robots
    (seeds 1-3) stay up at 10, 14, 18 and 22 N, per direction and phase, by
-   default, without capture steps and without touch-down (survival is not
+   default, without capture steps, without touch-down and without the arms
+   and the ankle roll (survival is not
    monotone in the force near the limit). ``--only shoves`` runs this alone.
 7. Get-up: falls from the front and from the back (shoved over standing and
    mid-walk, default floors), the robot's own get-up: ``getup_success_front``
@@ -237,10 +240,11 @@ def survives_shove(fid: DynamicFidelity, phase: str, heading: float, force: floa
 SHOVE_BASELINES = {
     "without_capture_steps": WalkParams(capture_trigger_m=0.0),
     "without_full_torque": WalkParams(capture_full_torque=False),
-    "without_balance": WalkParams(capture_trigger_m=0.0, ankle_pitch_kp=0.0, ankle_pitch_kd=0.0),
+    "without_balance": WalkParams(capture_trigger_m=0.0, ankle_pitch_kp=0.0, ankle_pitch_kd=0.0, ankle_roll_kp=0.0),
     "without_touch_down": WalkParams(capture_touch_n=math.inf),
+    "without_arms_and_ankle_roll": WalkParams(capture_arm_out_rad=0.0, ankle_roll_kp=0.0),
 }
-GRID_BASELINES = ("without_capture_steps", "without_touch_down")
+GRID_BASELINES = ("without_capture_steps", "without_touch_down", "without_arms_and_ankle_roll")
 
 
 def shove_section(resolution: float) -> dict:

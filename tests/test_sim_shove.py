@@ -16,7 +16,8 @@ from teleolearn.sim.walk.params import WalkParams
 
 FLAT = SimConfig(fidelity="dynamic", friction=(1.0, 1.0), slope_deg_max=0.0)
 NO_CAPTURE_STEPS = WalkParams(capture_trigger_m=0.0)
-NO_BALANCE = WalkParams(capture_trigger_m=0.0, ankle_pitch_kp=0.0, ankle_pitch_kd=0.0)
+NO_BALANCE = WalkParams(capture_trigger_m=0.0, ankle_pitch_kp=0.0, ankle_pitch_kd=0.0, ankle_roll_kp=0.0)
+NO_ARMS_NOR_ANKLE_ROLL = WalkParams(capture_arm_out_rad=0.0, ankle_roll_kp=0.0)
 
 
 def shove(f: DynamicFidelity, heading_deg: float, newtons: float, walking: bool = False) -> bool:
@@ -63,6 +64,12 @@ def test_a_swing_foot_the_fsrs_feel_on_the_floor_has_landed():
     # keeps it down, the swing's arc to the end lifts the loaded foot again
     assert shove(DynamicFidelity(FLAT, seed=1), 180, 17.0)
     assert not shove(DynamicFidelity(FLAT, seed=1, params=WalkParams(capture_touch_n=math.inf)), 180, 17.0)
+
+
+@pytest.mark.parametrize("heading", [90, 270])
+def test_standing_pushed_sideways_at_20_n_the_arms_and_the_ankle_roll_keep_it_up(heading):
+    assert shove(DynamicFidelity(FLAT, seed=1), heading, 20.0)
+    assert not shove(DynamicFidelity(FLAT, seed=1, params=NO_ARMS_NOR_ANKLE_ROLL), heading, 20.0)
 
 
 def test_the_ankle_strategy_survives_a_shove_the_stiff_stand_does_not():

@@ -45,10 +45,11 @@ class AnkleBalance:
         return (abs(pitch - self.ref[0]) > self.trigger_rad or abs(roll - self.ref[1]) > self.trigger_rad
                 or wx * wx + wy * wy > self.trigger_rate ** 2)
 
-    def apply(self, ctrl: np.ndarray) -> None:
-        """Add the ankle offsets to ``ctrl`` (in place), from the IMU now."""
+    def apply(self, ctrl: np.ndarray, roll: bool = True) -> None:
+        """Add the ankle offsets to ``ctrl`` (in place), from the IMU now (pitch only unless ``roll``)."""
         kp_p, kd_p, kp_r, kd_r = self.k
-        pitch, roll = self.est.pitch_roll()
+        pitch, r = self.est.pitch_roll()
         wx, wy, _ = self.est.rate
         ctrl[self.pitch_idx] += kp_p * (pitch - self.ref[0]) + kd_p * wy
-        ctrl[self.roll_idx] += kp_r * (roll - self.ref[1]) + kd_r * wx
+        if roll:
+            ctrl[self.roll_idx] += kp_r * (r - self.ref[1]) + kd_r * wx

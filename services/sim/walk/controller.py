@@ -113,7 +113,7 @@ class MoveToController:
                     base, engaged = ctrl.copy(), False
                     self.balance.still()
                     continue
-                self.balance.apply(ctrl)
+                self.balance.apply(ctrl, roll=capture)  # a reset's landing: pitch alone, as the walk was fitted
             if on_tick is not None:
                 on_tick(i * self.substeps * self.world.model.opt.timestep)
             self.tick()
@@ -230,10 +230,15 @@ class MoveToController:
             m.actuator_forcerange[:] = self.stall_forces
         try:
             self.capture.begin(self.estimator.support, self._v_legs())
+            arms = self._arm_strategy()
             n_tick = 0
             while self.capture.control():
                 n_tick += 1
-                q_prev = self._actuate(q_prev, self.targets(), on_tick, t0)
+                q = self.targets()
+                if arms and self.capture.phase != "tidy":  # stepping and settling; back at the side to tidy up
+                    q = q.copy()
+                    q[arms[0]] = arms[1]
+                q_prev = self._actuate(q_prev, q, on_tick, t0)
                 if n_tick % (FALL_CHECK_TICKS // self.interp) == 0 and self.world.fallen():
                     return True, q_prev
             # the feet side by side again: into the stand's joint angles, from which any walk starts
@@ -241,6 +246,24 @@ class MoveToController:
             return fell, self.targets()
         finally:
             m.actuator_forcerange[:] = self.walk_forces
+
+    def _arm_strategy(self) -> tuple[list[int], list[float]] | None:
+        """Tipping sideways (IMU: roll and its rate, as the DCM moves): the arm on the other side swings out,
+        the one on the tipping side in; their mass moves against the fall and the swing turns the body back.
+        (actuator indices, targets) while the recovery steps and settles, or None (forwards, backwards:
+        swinging the arms there measured worse)."""
+        if self.p.capture_arm_out_rad <= 0:
+            return None
+        pitch, roll = self.estimator.pitch_roll()
+        wx, wy, _ = self.estimator.rate
+        k = 1.0 / math.sqrt(9.81 / self.p.com_height)
+        fwd, side = pitch + k * wy, roll + k * wx  # tipping forwards / to its right
+        if abs(side) <= 0.5 * abs(fwd):
+            return None
+        out, inward = self.p.capture_arm_out_rad, self.p.capture_arm_in_rad
+        targets = {"LShoulderRoll": out, "RShoulderRoll": inward} if side > 0 else {"RShoulderRoll": -out, "LShoulderRoll": -inward}
+        j = self.world.actuator_joints
+        return [j.index(n) for n in targets], list(targets.values())
 
     def _actuate(self, q_prev: np.ndarray, q_new: np.ndarray, on_tick, t0: float) -> np.ndarray:
         """One control period: the IK's targets, linearly interpolated over the actuator ticks."""

@@ -47,7 +47,7 @@ class WalkParams:
     # its rate, from the IMU; measured on 0.2 s shoves (bench/bench_sim.py)
     ankle_pitch_kp: float = 0.5
     ankle_pitch_kd: float = 0.1
-    ankle_roll_kp: float = 0.0
+    ankle_roll_kp: float = -0.5  # (-1 and beyond oscillate)
     ankle_roll_kd: float = 0.0
     ankle_trigger_rad: float = 0.05  # ... engaged beyond this tilt from where it began to stand
     ankle_trigger_rad_s: float = 1.0  # ... or this torso rate (settling after a walk: < 0.02 rad, 0.55 rad/s)
@@ -87,4 +87,8 @@ class WalkParams:
     capture_ease_s: float = 0.3  # then into the stand's joint angles
     capture_inside_m: float = 0.0  # a DCM less far inside the soles than this takes another step
     capture_max_recoveries: int = 2  # per action
+    # tipping sideways while recovering, the arm away from the tilt swings out to this shoulder roll (rad, the
+    # NAO's 1.33 at most; 0: the arms stay), the other one in to this (0.31 at most)
+    capture_arm_out_rad: float = 1.3
+    capture_arm_in_rad: float = 0.3
     capture_full_torque: bool = True  # the servos may give their stall torque while recovering (as getting up)
