@@ -287,6 +287,8 @@ class Bus:
             except Exception as e:
                 log.exception("query handler for %s failed", key)
                 reply = c.encode(c.error("internal", f"{type(e).__name__}: {e}"))
+            # Last: Zenoh sends a reply on when the Query is dropped (this callback's return), not at reply():
+            # work done after it here would hold the asker up (2 ms of it: 2.5 ms to the asker, not 0.3).
             query.reply(query.key_expr, reply)
 
         q = self.session.declare_queryable(key, on_query)
