@@ -18,6 +18,7 @@ import threading
 
 from teleolearn import config as config_mod
 from teleolearn.bus import open_router
+from teleolearn.service_main import stop_with_supervisor
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -35,6 +36,7 @@ def main(argv: list[str] | None = None) -> None:
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
+    stop_with_supervisor(stop)
     try:
         session = open_router(listen, cfg.bus.certs)
     except (ValueError, OSError) as e:

@@ -31,6 +31,7 @@ from teleolearn.bus import Bus, QueryFailed
 from teleolearn.config import Config
 from teleolearn.contract import Keys
 from teleolearn.learners import LEARNERS
+from teleolearn.service_main import SUPERVISOR_ENV
 
 log = logging.getLogger("teleolearn.supervisor")
 
@@ -80,7 +81,9 @@ class Child:
     def start(self) -> None:
         logf = open(self.log_path, "ab")
         # Own session: Ctrl-C reaches the supervisor only, which stops children in order.
-        self.proc = subprocess.Popen(self.argv, stdout=logf, stderr=subprocess.STDOUT, start_new_session=True, env=self.env)
+        # ... and it stops when the supervisor is gone (service_main.stop_with_supervisor)
+        env = dict(os.environ if self.env is None else self.env, **{SUPERVISOR_ENV: str(os.getpid())})
+        self.proc = subprocess.Popen(self.argv, stdout=logf, stderr=subprocess.STDOUT, start_new_session=True, env=env)
         logf.close()
 
     def alive(self) -> bool:

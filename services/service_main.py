@@ -5,7 +5,8 @@
 ``serve(cfg, bus, stop)`` in a worker thread and closes everything on
 SIGTERM or SIGINT (within 2 s, also while the router is unreachable).
 ``serve`` announces its liveliness token when it is ready, and returns soon
-after ``stop`` is set.
+after ``stop`` is set. A process started by the supervisor also stops when the
+supervisor is gone.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from teleolearn.config import Config
 log = logging.getLogger("teleolearn.service")
 STOP_GRACE_S = 1.2  # how long a stopping service may take to close its stores and session
 Serve = Callable[[Config, Bus, threading.Event], None]
+SUPERVISOR_ENV = "TELEOLEARN_SUPERVISOR"  # the supervisor's pid, in the environment of what it starts
 
 
 def bound_malloc() -> None:
@@ -43,6 +45,26 @@ def bound_malloc() -> None:
         libc.mallopt(-3, 128 * 1024)  # M_MMAP_THRESHOLD (fixing it also stops the dynamic raise)
     except (OSError, AttributeError):  # not glibc
         pass
+
+
+def stop_with_supervisor(stop: threading.Event, poll_s: float = 0.5) -> None:
+    """Set ``stop`` once the supervisor that started this process is gone (killed, even with -9).
+
+    Its children run in their own session (Ctrl-C reaches the supervisor, which stops them in order), so
+    nothing else would stop them: a bench or test killed by a timeout left whole stacks running, their
+    ports held and their reconnect loops spinning, for an hour until found."""
+    try:
+        pid = int(os.environ.get(SUPERVISOR_ENV, ""))
+    except ValueError:
+        return  # not started by a supervisor
+
+    def watch() -> None:
+        while not stop.wait(poll_s):
+            if os.getppid() != pid:
+                log.warning("the supervisor (pid %d) is gone: stopping", pid)
+                stop.set()
+
+    threading.Thread(target=watch, name="supervisor-watch", daemon=True).start()
 
 
 def parse(name: str, argv: list[str] | None, extra: Callable[[argparse.ArgumentParser], None] | None = None):
@@ -76,6 +98,7 @@ def run_service(name: str, serve: Serve, argv: list[str] | None = None) -> None:
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
+    stop_with_supervisor(stop)
     failed = threading.Event()
 
     def work() -> None:

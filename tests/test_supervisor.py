@@ -1,5 +1,11 @@
 """make up's supervisor: starts the router and services, restarts what dies, stops everything."""
 
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
 import threading
 import time
 
@@ -29,6 +35,43 @@ def test_supervisor_restarts_a_dead_service_and_stops_everything(tmp_path, capsy
         sup.stop()
         watcher.join(5)
     assert all(not ch.alive() for ch in sup.children.values())
+
+
+def test_what_a_killed_supervisor_started_stops_too(tmp_path):
+    """A bench or a test killed by a timeout (kill -9: no finally, no handler) takes its stack with it."""
+    port = free_port()
+    host = subprocess.Popen([sys.executable, "-c", textwrap.dedent(f"""
+        import json, time
+        from teleolearn import config
+        from teleolearn.deploy.supervisor import Supervisor
+        cfg = config.load(sets=["sim.fidelity=kinematic"])
+        cfg.bus.namespace, cfg.bus.connect = "orphans", ["tcp/127.0.0.1:{port}"]
+        sup = Supervisor(cfg, {str(tmp_path)!r}, services=("sim", "learner"), quiet=True)
+        sup.start(timeout=60)
+        print(json.dumps([ch.proc.pid for ch in sup.children.values()]), flush=True)
+        time.sleep(600)
+    """)], stdout=subprocess.PIPE, text=True)
+    try:
+        pids = json.loads(host.stdout.readline())
+    finally:
+        host.kill()
+        host.wait()
+    assert len(pids) == 3  # the router, the sim, the learner
+
+    def running(pid: int) -> bool:
+        try:
+            with open(f"/proc/{pid}/stat") as f:
+                return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+        except FileNotFoundError:
+            return False
+
+    deadline = time.monotonic() + 20  # a poll (0.5 s) and a clean stop (about 1 s); generous under load
+    while any(running(p) for p in pids) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    left = [p for p in pids if running(p)]
+    for p in left:
+        os.kill(p, signal.SIGKILL)
+    assert not left, f"still running after their supervisor was killed: {left}"
 
 
 # ---- make up's set-up UX: which run, short flags, bad settings -------------------
