@@ -8,6 +8,9 @@ import sys
 import textwrap
 import threading
 import time
+from pathlib import Path
+
+import pytest
 
 from teleolearn import config
 from teleolearn.deploy.supervisor import Supervisor, free_port
@@ -37,8 +40,13 @@ def test_supervisor_restarts_a_dead_service_and_stops_everything(tmp_path, capsy
     assert all(not ch.alive() for ch in sup.children.values())
 
 
-def test_what_a_killed_supervisor_started_stops_too(tmp_path):
-    """A bench or a test killed by a timeout (kill -9: no finally, no handler) takes its stack with it."""
+C_LEARNER = str(Path(__file__).resolve().parents[1] / "examples" / "c_learner" / "build" / "bc_learner")
+
+
+@pytest.mark.parametrize("learner", ["teleolearn.learner.service", C_LEARNER], ids=["python", "c"])
+def test_what_a_killed_supervisor_started_stops_too(tmp_path, learner):
+    """A bench or a test killed by a timeout (kill -9: no finally, no handler) takes its stack with it, the
+    example learner in C included (built by make test)."""
     port = free_port()
     host = subprocess.Popen([sys.executable, "-c", textwrap.dedent(f"""
         import json, time
@@ -46,7 +54,8 @@ def test_what_a_killed_supervisor_started_stops_too(tmp_path):
         from teleolearn.deploy.supervisor import Supervisor
         cfg = config.load(sets=["sim.fidelity=kinematic"])
         cfg.bus.namespace, cfg.bus.connect = "orphans", ["tcp/127.0.0.1:{port}"]
-        sup = Supervisor(cfg, {str(tmp_path)!r}, services=("sim", "learner"), quiet=True)
+        sup = Supervisor(cfg, {str(tmp_path)!r}, services=("sim", "learner"), quiet=True,
+                         modules={{"learner": {learner!r}}})
         sup.start(timeout=60)
         print(json.dumps([ch.proc.pid for ch in sup.children.values()]), flush=True)
         time.sleep(600)

@@ -484,6 +484,13 @@ static void on_weights(z_loaned_query_t *query, void *ctx) {
 
 static void on_signal(int sig) { (void)sig; stopping = 1; }
 
+/* Started by teleolearn's supervisor (it names itself in TELEOLEARN_SUPERVISOR): stop once it is gone.
+   Its children run in their own session, so nothing else would stop this one. */
+static int supervisor_gone(void) {
+    const char *pid = getenv("TELEOLEARN_SUPERVISOR");
+    return pid && *pid && getppid() != (pid_t)atol(pid);
+}
+
 static const char *arg(int argc, char **argv, const char *name, const char *otherwise) {
     for (int i = 1; i + 1 < argc; i++)
         if (strcmp(argv[i], name) == 0) return argv[i + 1];
@@ -565,7 +572,7 @@ int main(int argc, char **argv) {
         return 1;
     }
     fprintf(stderr, "bc_learner up: namespace %s, router %s\n", ns, connect);
-    while (!stopping) pause();
+    while (!stopping && !supervisor_gone()) usleep(200000); /* a signal cuts the sleep short */
     z_liveliness_token_drop(&token);
     z_queryable_drop(&weights);
     z_queryable_drop(&policy);
