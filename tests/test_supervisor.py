@@ -8,10 +8,10 @@ import sys
 import textwrap
 import threading
 import time
-from pathlib import Path
 
 import pytest
 
+from support.stack import C_LEARNER
 from teleolearn import config
 from teleolearn.deploy.supervisor import Supervisor, free_port
 
@@ -38,9 +38,6 @@ def test_supervisor_restarts_a_dead_service_and_stops_everything(tmp_path, capsy
         sup.stop()
         watcher.join(5)
     assert all(not ch.alive() for ch in sup.children.values())
-
-
-C_LEARNER = str(Path(__file__).resolve().parents[1] / "examples" / "c_learner" / "build" / "bc_learner")
 
 
 @pytest.mark.parametrize("learner", ["teleolearn.learner.service", C_LEARNER], ids=["python", "c"])

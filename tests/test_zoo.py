@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from support.stack import Stack
+from support.stack import C_LEARNER, Stack
 from support.teaching import assert_store_matches_sim_log, teach
 from teleolearn import config as config_mod
 from teleolearn.contract.check import check
@@ -26,7 +26,6 @@ from teleolearn.learners import LEARNERS, ZOO, algorithm
 from teleolearn.task import Task
 
 ROOT = Path(__file__).resolve().parents[1]
-C_LEARNER = str(ROOT / "examples" / "c_learner" / "build" / "bc_learner")  # built by make test
 CHECKED = [*LEARNERS, str(ROOT / "examples" / "numpy_learner.py"), C_LEARNER]
 
 

@@ -18,6 +18,9 @@ from teleolearn.bus import Bus, open_router
 from teleolearn.deploy.supervisor import Supervisor, free_port
 from teleolearn_tools.teleop.scripted import ScriptedOperator, ZenohTransport, drive
 
+# The example learner in C (examples/c_learner), built by make test before the tests run.
+C_LEARNER = str(Path(__file__).resolve().parents[2] / "examples" / "c_learner" / "build" / "bc_learner")
+
 
 def rss_bytes(pid: int) -> int:
     for line in Path(f"/proc/{pid}/status").read_text().splitlines():
