@@ -22,7 +22,7 @@ TIERS = {
         "test_arbiter_core", "test_config", "test_contract", "test_experiment_fleet", "test_experiment_planner",
         "test_experiment_report", "test_experiment_stats", "test_gateway_memory", "test_layout", "test_learner_nfq",
         "test_nfq_patterns", "test_rprop", "test_schedule_confidence", "test_sim_dynamic", "test_sim_estimator", "test_sim_getup",
-        "test_sim_halt", "test_sim_model", "test_sim_render", "test_sim_shove", "test_stores", "test_task",
+        "test_sim_halt", "test_sim_model", "test_sim_render", "test_sim_shove", "test_sim_shove_bound", "test_stores", "test_task",
         "test_uvicorn_pin",
     ],
     "integration": [

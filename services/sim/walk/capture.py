@@ -418,3 +418,36 @@ class DcmMonitor:
         fwd = self.h * (pitch - self.ref[0]) + k * self.rate[0]
         side = self.h * (roll - self.ref[1]) + k * self.rate[1]
         return math.hypot(fwd / p.capture_trigger_m, side / p.capture_trigger_lateral_m)
+
+
+def distance_to_edge(poly: np.ndarray, p: np.ndarray, u: np.ndarray) -> float:
+    """How far from ``p`` along the unit vector ``u`` the boundary of the convex polygon (counter-clockwise)
+    is; 0 if ``p`` is not inside."""
+    n, best = len(poly), math.inf
+    for i in range(n):
+        a, e = poly[i], poly[(i + 1) % n] - poly[i]
+        if e[0] * (p - a)[1] - e[1] * (p - a)[0] < 0:
+            return 0.0  # outside this edge
+        det = u[1] * e[0] - u[0] * e[1]
+        if abs(det) > 1e-12:
+            w = a - p
+            t, s = (w[1] * e[0] - w[0] * e[1]) / det, (u[0] * w[1] - u[1] * w[0]) / det
+            if t >= 0 and 0 <= s <= 1:
+                best = min(best, t)
+    return 0.0 if math.isinf(best) else best
+
+
+def held_without_a_step_n(dcm: np.ndarray, soles: np.ndarray, heading: np.ndarray, mass: float,
+                          com_height: float, push_height: float, seconds: float) -> float:
+    """The largest horizontal push (N) at ``push_height`` held for ``seconds`` along ``heading`` (a unit
+    vector) that the soles on the floor (their hull ``soles``) can take without a step: the linear inverted
+    pendulum with its centre of pressure at the soles' edge and no change of angular momentum.
+
+    Moments about the centre of pressure p: m g (x - p) - m h x'' + F h_F = 0, so the DCM's distance past p,
+    e = xi - p, grows as e' = w (e + a) with a = F h_F / (m g) and w = sqrt(g / h); from e0 < 0 it is back
+    inside the soles after the push (e <= 0: the ankles bring it to rest) while
+    a <= -e0 e^{wT} / (e^{wT} - 1). Swinging the arms or the trunk adds a little (angular momentum); a step
+    adds only where a foot can go."""
+    w = math.sqrt(GRAVITY / com_height)
+    k = math.exp(w * seconds) / math.expm1(w * seconds)
+    return mass * GRAVITY * distance_to_edge(soles, dcm, heading) * k / push_height
