@@ -27,21 +27,26 @@ Every figure is printed beside its baseline measured in the same run:
 4. ``forward_speed_mps``: steady walking speed in the middle of a 1 m moveTo;
    reference: NAOqi's default walk, about 0.1 m/s.
 5. ``kinematic_actions_per_s`` beside the dynamic fidelity's actions per second.
-6. Shoves: the largest 0.2 s push at the torso survived, per direction
-   (8 headings) and phase (standing; mid-walk, 1 s into the walk action),
-   by bisection on the force. Baselines in the same run: without capture
-   steps (the ankle strategy alone: the walk as it was before them), capture
-   steps within the walk's force ranges (no burst at the stall torque),
-   neither capture steps nor the ankle strategy, and capture steps whose
-   swing ignores the FSRs (``without_touch_down``: a swing foot lands only at
-   its planned time), and neither the arms swung out nor the ankles rolled
-   against a sideways tilt (``without_arms_and_ankle_roll``).
-   ``push_survived_n_min`` is the smallest over
-   directions and phases. ``push_survival_grid``: how many of three robots
-   (seeds 1-3) stay up at 10, 14, 18 and 22 N, per direction and phase, by
+6. Shoves: per direction (8 headings) and phase (standing; mid-walk, 1 s
+   into the walk action, the right foot carrying the robot), the largest
+   0.2 s push at the torso up to which every push is survived, in 0.5 N
+   steps from 0.5 N (survival is not monotone in the force: a bisection
+   steps over the weak shoves that fell it). Baselines in the same run:
+   without capture steps (the ankle strategy alone: the walk as it was
+   before them), capture steps within the walk's force ranges (no burst at
+   the stall torque), neither capture steps nor the ankle strategy, capture
+   steps whose swing ignores the FSRs (``without_touch_down``), and neither
+   the arms swung out nor the ankles rolled against a sideways tilt
+   (``without_arms_and_ankle_roll``). ``push_survived_n_min`` is the
+   smallest over directions and phases. Beside them, what the soles on the
+   floor at the onset hold without a step (``push_held_without_a_step_n``,
+   the inverted pendulum's bound, ground truth), and the target it implies
+   (``push_target_n``: 20 N, or that bound mid-walk pushed towards the foot
+   carrying the robot, where no foot can step out); ``push_short_of_target_n``
+   is the largest shortfall. ``push_survival_grid``: how many of three
+   robots (seeds 1-3) stay up at 4, 6, ... 22 N, per direction and phase, by
    default, without capture steps, without touch-down and without the arms
-   and the ankle roll (survival is not
-   monotone in the force near the limit). ``--only shoves`` runs this alone.
+   and the ankle roll. ``--only shoves`` runs this alone.
 7. Get-up: falls from the front and from the back (shoved over standing and
    mid-walk, default floors), the robot's own get-up: ``getup_success_front``
    / ``_back`` (stood within two attempts) and the median sim seconds from the
@@ -249,12 +254,12 @@ SHOVE_BASELINES = {
 GRID_BASELINES = ("without_capture_steps", "without_touch_down", "without_arms_and_ankle_roll")
 
 
-def shove_section(resolution: float) -> dict:
+def shove_section(step: float) -> dict:
     """The shove tables (the default walk, then each baseline) and their keys for sim.json."""
-    shoves = shove_table(resolution)
+    shoves = shove_table(step)
     out = {"push_survived_n_min": min(min(v.values()) for v in shoves.values()), "push_survived_n": shoves}
     for name, params in SHOVE_BASELINES.items():
-        out[f"push_survived_n_{name}"] = shove_table(resolution, params)
+        out[f"push_survived_n_{name}"] = shove_table(step, params)
     held = held_without_a_step(DynamicFidelity(SimConfig(fidelity="dynamic", friction=(1.0, 1.0), slope_deg_max=0.0), seed=1))
     out["push_held_without_a_step_n"] = held["n"]
     out["push_target_n"] = shove_targets(held)
@@ -265,12 +270,12 @@ def shove_section(resolution: float) -> dict:
         out["push_survival_grid"][name] = survival_grid(SHOVE_BASELINES[name])
     out["push_protocol"] = (f"{SHOVE_S} s at the torso, flat floor, friction 1; standing, or {SHOVE_AT_S} s into the "
                             "walk action (its third step); direction = the force's heading in the robot frame "
-                            f"(0: pushed forwards, 90: to its left); bisection on the force to {resolution:g} N")
+                            f"(0: pushed forwards, 90: to its left); every force survived up to the figure, from {step:g} N in {step:g} N steps")
     out["push_measured"] = {"timestamp": now(), "load_average": os.getloadavg()[0]}
     return out
 
 
-GRID_FORCES = (10.0, 14.0, 18.0, 22.0)
+GRID_FORCES = tuple(float(f) for f in range(4, 24, 2))  # from small shoves up: a weak one can fell it where a stronger one does not
 GRID_SEEDS = (1, 2, 3)  # robots: their sensor noise and gyro bias differ
 
 
@@ -288,19 +293,19 @@ def survival_grid(params: WalkParams | None) -> dict:
     return out
 
 
-def shove_table(resolution: float = 1.0, params: WalkParams | None = None) -> dict:
-    """The largest shove survived per direction and phase (bisection on the force, flat floor, friction 1)."""
+def shove_table(step: float = 0.5, params: WalkParams | None = None) -> dict:
+    """Per direction and phase, the largest force up to which every shove is survived, in ``step`` N (flat floor,
+    friction 1): survival is not monotone in the force near the limit, so a bisection can step over a fall."""
     cfg = SimConfig(fidelity="dynamic", friction=(1.0, 1.0), slope_deg_max=0.0, recovery="reset_in_place")
     fid = DynamicFidelity(cfg, seed=1, params=params)  # survival only: a fall is stood up at once
     out: dict[str, dict[str, float]] = {}
     for phase in ("standing", "walking"):
         out[phase] = {}
         for deg in tqdm(DIRECTIONS_DEG, desc=f"shoves ({phase})", mininterval=5):
-            lo, hi = 0.0, 60.0
-            while hi - lo > resolution:
-                mid = (lo + hi) / 2
-                lo, hi = (mid, hi) if survives_shove(fid, phase, math.radians(deg), mid) else (lo, mid)
-            out[phase][str(deg)] = lo
+            force = step
+            while force <= 60.0 and survives_shove(fid, phase, math.radians(deg), force):
+                force += step
+            out[phase][str(deg)] = round(force - step, 2)
     return out
 
 
@@ -552,7 +557,7 @@ def main() -> None:
     if a.quick:
         a.actions, a.runs, a.getups = 100, 4, 3
     if a.only == "shoves":
-        sec = shove_section(4.0 if a.quick else 1.0)
+        sec = shove_section(2.0 if a.quick else 0.5)
         print_shoves(sec)
         previous = json.loads((RESULTS / "sim.json").read_text()) if (RESULTS / "sim.json").exists() else {}
         stale = [k for k in previous if k.startswith("push_survived_n")]  # a baseline renamed leaves no stale key
@@ -576,7 +581,7 @@ def main() -> None:
     speed = forward_speed(a.seed)
     kin = kinematic_rate(2.0)
     getups = getup_with_baseline(a.getups, a.seed)
-    shoves = shove_section(4.0 if a.quick else 1.0)
+    shoves = shove_section(2.0 if a.quick else 0.5)
     print_table(closed, phys, phys_wall, ways, speed, kin)
     print_shoves(shoves)
     print_getups(getups)

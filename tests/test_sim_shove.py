@@ -60,10 +60,10 @@ def test_standing_capture_step_catches_what_the_ankles_do_not():
 
 
 def test_a_swing_foot_the_fsrs_feel_on_the_floor_has_landed():
-    # pushed backwards standing at 17 N: the stepping foot meets the floor early; ending the swing there
-    # keeps it down, the swing's arc to the end lifts the loaded foot again
-    assert shove(DynamicFidelity(FLAT, seed=1), 180, 17.0)
-    assert not shove(DynamicFidelity(FLAT, seed=1, params=WalkParams(capture_touch_n=math.inf)), 180, 17.0)
+    # pushed back and to its left mid-walk at 14 N: the stepping foot meets the floor early; ending the swing
+    # there keeps it down, the swing's arc to the end lifts the loaded foot again
+    assert shove(DynamicFidelity(FLAT, seed=1), 135, 14.0, walking=True)
+    assert not shove(DynamicFidelity(FLAT, seed=1, params=WalkParams(capture_touch_n=math.inf)), 135, 14.0, walking=True)
 
 
 @pytest.mark.parametrize("heading", [90, 270])

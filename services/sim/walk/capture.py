@@ -265,7 +265,7 @@ class CaptureStep:
     def _landed(self) -> None:
         """The foot is down: the IK takes the body as sensed and settles it (``_settle``: a DCM outside
         both feet from the next period on takes another step)."""
-        s = self._sense()
+        s = self.last  # this period's swing sample: sensed again now, the joints' motion would read as none
         self._sync(s)
         z = s.floor_z(self.support)
         self.feet = [level(T, 0.0) for T in s.soles]
