@@ -38,8 +38,8 @@ def shove(f: DynamicFidelity, heading_deg: float, newtons: float, walking: bool 
 
 
 @pytest.mark.parametrize("heading", [0, 90, 180, 270])
-def test_standing_survives_18_n_from_four_directions(heading):
-    assert shove(DynamicFidelity(FLAT, seed=1), heading, 18.0)
+def test_standing_survives_19_n_from_four_directions(heading):
+    assert shove(DynamicFidelity(FLAT, seed=1), heading, 19.0)
 
 
 @pytest.mark.parametrize("heading", [0, 90, 180, 270])

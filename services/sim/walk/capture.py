@@ -162,6 +162,18 @@ class CaptureStep:
         self.last, self.last_support, self.last_t = s, self.support, self.t
         return s
 
+    def _sense_from(self, support: int) -> Sensed:
+        """This period's sample again, from the sole ``support``: the CoM's velocity is the last sample's,
+        turned into that sole's frame (sensed twice in one period, the joints' motion would read as none)."""
+        old = self.last
+        T = old.soles[support]  # in the last sample's frame: its heading turns one frame into the other
+        R = np.eye(3)
+        R[:2, :2] = rotz2(-math.atan2(T[1, 0], T[0, 0]))
+        s = sense(self.est, support, np.zeros(3))
+        s.vel = R @ old.vel
+        self.last, self.last_support, self.last_t = s, support, self.t
+        return s
+
     # ------------------------------------------------------------ start
     def begin(self, support: int, v_legs_plan: np.ndarray) -> None:
         """Take over now; ``support``: the sole carrying the robot (0 left, 1 right, the estimator's);
@@ -176,7 +188,7 @@ class CaptureStep:
         swing = 1 - support if airborne else self._stepping_foot(s)
         self.support = 1 - swing
         if not airborne and swing == support:
-            s = self._sense()
+            s = self._sense_from(self.support)
         self._start_step(s, swing, airborne)
 
     def _stepping_foot(self, s: Sensed) -> int:
@@ -282,7 +294,7 @@ class CaptureStep:
     def _step_again(self, s: Sensed) -> None:
         """Another step, by the foot farther from the DCM (the other one may not cross it)."""
         self.support = 1 - self._stepping_foot(s)
-        s = self._sense()
+        s = self._sense_from(self.support)
         self._sync(s)
         self._start_step(s, 1 - self.support, False)
 
