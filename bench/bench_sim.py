@@ -562,6 +562,7 @@ def main() -> None:
         previous = json.loads((RESULTS / "sim.json").read_text()) if (RESULTS / "sim.json").exists() else {}
         stale = [k for k in previous if k.startswith("push_survived_n")]  # a baseline renamed leaves no stale key
         write_results({k: v for k, v in previous.items() if k not in stale} | sec)
+        plot_shoves(sec, RESULTS / "sim_shoves.png")
         return
     if a.only == "getup":
         getups = getup_with_baseline(a.getups, a.seed)
@@ -618,6 +619,7 @@ def main() -> None:
         "timestamp": now(),
     } | shoves | getup_keys(getups)
     write_results(out)
+    plot_shoves(shoves, RESULTS / "sim_shoves.png")
 
 
 def now() -> str:
@@ -630,6 +632,36 @@ def getup_keys(g: dict) -> dict:
     return {"getup_success_front": f["success_rate"], "getup_success_back": b["success_rate"],
             "getup_seconds_front_median": f["seconds_median"], "getup_seconds_back_median": b["seconds_median"],
             "getup": g | {"timestamp": now(), "load_average": os.getloadavg()[0]}}
+
+
+def plot_shoves(sec: dict, path: Path) -> None:
+    """Per phase, a polar plot by the force's heading: every shove survived up to (the default and the walk
+    without capture steps), what the soles alone hold without a step, and the target."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    theta = [math.radians(d) for d in DIRECTIONS_DEG + (DIRECTIONS_DEG[0],)]
+    fig, axes = plt.subplots(1, 2, subplot_kw={"projection": "polar"}, figsize=(10, 5.2))
+    lines = (("push_survived_n", "survived (every shove up to)", "tab:green", "-", 2.5),
+             ("push_survived_n_without_capture_steps", "survived, no capture steps", "tab:gray", "-", 1.2),
+             ("push_held_without_a_step_n", "the soles alone hold (no step: pendulum bound)", "tab:blue", "--", 1.5),
+             ("push_target_n", "target", "tab:red", ":", 1.5))
+    for ax, (phase, title) in zip(axes, (("standing", "standing"), ("walking", "mid-walk (on its right foot)"))):
+        for key, label, colour, style, width in lines:
+            row = sec[key][phase]
+            r = [row[str(d)] for d in DIRECTIONS_DEG + (DIRECTIONS_DEG[0],)]
+            ax.plot(theta, r, style, color=colour, lw=width, label=label)
+        ax.set_theta_zero_location("N")  # the robot faces up: 0 pushes it forwards, 90 to its left
+        ax.set_rlim(0, 30)
+        ax.set_title(title)
+    axes[0].legend(loc="lower left", bbox_to_anchor=(-0.15, -0.2), fontsize=8, ncol=2)
+    fig.suptitle("0.2 s shoves at the torso (N), by the force's heading (0: pushed forwards, 90: to its left)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    print("wrote", path)
 
 
 def write_results(out: dict) -> None:
