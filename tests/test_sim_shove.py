@@ -1,9 +1,10 @@
 """Shoves: 0.2 s pushes at the torso, standing and mid-walk. Capture steps (walk/capture.py) and the ankle
 strategy (walk/balance.py) keep the robot up where the walk alone falls.
 
-The issue's target (20 N from every direction, standing and mid-walk) is not met: bench/bench_sim.py measures
-the largest shove survived per direction (`push_survived_n`). These tests
-hold what is measured, on the bench's robot (seed 1, flat floor).
+The issue's target, 20 N from every direction standing and mid-walk, is not met. Mid-walk, pushed towards the
+foot carrying the robot, no controller can meet it (test_sim_shove_bound.py). bench/bench_sim.py measures the
+force up to which every shove is survived, per direction (`push_survived_n`). These tests hold what is
+measured, on the bench's robot (seed 1, flat floor).
 """
 
 import math
@@ -64,6 +65,10 @@ def test_a_swing_foot_the_fsrs_feel_on_the_floor_has_landed():
     # there keeps it down, the swing's arc to the end lifts the loaded foot again
     assert shove(DynamicFidelity(FLAT, seed=1), 135, 14.0, walking=True)
     assert not shove(DynamicFidelity(FLAT, seed=1, params=WalkParams(capture_touch_n=math.inf)), 135, 14.0, walking=True)
+
+
+def test_standing_pushed_forwards_at_20_n_it_stays_up():
+    assert shove(DynamicFidelity(FLAT, seed=1), 0, 20.0)
 
 
 @pytest.mark.parametrize("heading", [90, 270])
