@@ -19,6 +19,7 @@ warnings.filterwarnings("ignore", message=".*httpx.*")
 from fastapi.testclient import TestClient  # noqa: E402
 
 from support.fake_backbone import FakeBackbone  # noqa: E402
+from support.waiting import wait_until  # noqa: E402
 from teleolearn.arbiter import core  # noqa: E402
 from teleolearn.bus import Bus, open_router  # noqa: E402
 from teleolearn.deploy.supervisor import free_port  # noqa: E402
@@ -606,7 +607,7 @@ def test_policy_map_from_any_learner(stack):
             return c.PolicyReply(q=rows[:-1] if shape["bad"] else rows, version=4)
         bus.serve(bus.keys.learner_policy, answer, c.PolicyQuery)
         bus.announce()
-        r = cl.get("/api/policy?n_distance=5&n_angle=8", headers=viewer(stack))
+        r = reached(lambda: cl.get("/api/policy?n_distance=5&n_angle=8", headers=viewer(stack)), "the learner's policy")
         assert r.status_code == 200, r.text
         m = r.json()
         assert m["version"] == 4 and len(m["distances_m"]) == 5 and len(m["angles_deg"]) == 8
@@ -626,6 +627,12 @@ def test_policy_map_from_any_learner(stack):
         bus.close()
 
 
+def reached(request, what: str):
+    """The first answer that is not 503: a queryable just declared reaches the gateway once the router has
+    passed its declaration on (on a loaded machine that takes a while; until then the gateway rightly says 503)."""
+    return wait_until(lambda: (r := request()).status_code != 503 and r, 10.0, f"{what} through the router", poll=0.05)
+
+
 def test_render_is_the_sims_picture(stack):
     from teleolearn import contract as c
 
@@ -638,7 +645,7 @@ def test_render_is_the_sims_picture(stack):
             return c.RenderReply(camera=q.camera, width=q.width, height=q.height, image=b"\x89PNG-fake", t=12.5,
                                  physics=True, fidelity="dynamic")
         bus.serve(bus.keys.sim_render("operator"), answer, c.RenderRequest)
-        r = cl.get("/api/render/follow?width=200&height=150&live=1", headers=viewer(stack))
+        r = reached(lambda: cl.get("/api/render/follow?width=200&height=150&live=1", headers=viewer(stack)), "the sim's render")
         assert r.status_code == 200 and r.headers["content-type"] == "image/png" and r.content == b"\x89PNG-fake"
         assert r.headers["x-sim-time"] == "12.500" and r.headers["x-physics"] == "1"
         assert asked[-1] == ("follow", 200, 150, True)

@@ -15,7 +15,7 @@ import zenoh
 from cryptography import x509
 from cryptography.x509.oid import NameOID
 
-from support.waiting import raw_client
+from support.waiting import raw_client, wait_until
 from teleolearn import contract as c
 from teleolearn.bus import Bus, QueryFailed, RouterNotTrusted, check_router, open_router
 from teleolearn.config import BusConfig
@@ -118,7 +118,6 @@ def test_each_role_may_do_only_what_the_table_grants(bus):
     arbiter.serve(k.arbiter_control, echo("arbiter:control"))
     sim.announce()
     learner.announce()
-    time.sleep(0.5)
 
     def answer(who: Bus, key: str, msg: c.Message) -> str | None:
         try:
@@ -129,6 +128,11 @@ def test_each_role_may_do_only_what_the_table_grants(bus):
         return "?"
 
     act = c.ActRequest(move=(0.25, 0, 0), action=0, tag="x")
+    # every queryable is known through the router before a missing reply is read as a denial
+    wait_until(lambda: answer(arbiter, k.sim_act("operator"), act) == "sim:act"
+               and answer(gateway, k.sim_snapshot("operator"), c.SnapshotRequest()) == "sim:snapshot"
+               and answer(arbiter, k.learner_ingest, c.IngestRequest(items=[])) == "learner:ingest", 20.0,
+               "the queryables through the router", poll=0.05)
     assert answer(arbiter, k.sim_act("operator"), act) == "sim:act"
     assert answer(arbiter, k.learner_ingest, c.IngestRequest(items=[])) == "learner:ingest"
     assert answer(gateway, k.arbiter_cmd, c.OperatorCommand(episode_id="e", step=0, action=0, operator="o")) \
@@ -145,12 +149,14 @@ def test_each_role_may_do_only_what_the_table_grants(bus):
     # weights: only the learner's put arrives
     got: list[bytes] = []
     sub = arbiter.session.declare_subscriber(k.learner_weights, lambda sm: got.append(sm.payload.to_bytes()))
-    time.sleep(0.3)
+    wait_until(lambda: learner.session.put(k.learner_weights, b"probe") or got, 20.0,
+               "the subscriber known through the router", poll=0.05)
     for who in (gateway, sim, learner):  # a declared publisher, as the services use (and a bare put)
         who.publisher(k.learner_weights).put(who.service.encode())
         who.session.put(k.learner_weights, who.service.encode())
-    time.sleep(0.5)
-    assert got == [b"learner", b"learner"]
+    wait_until(lambda: got.count(b"learner") >= 2, 20.0, "the learner's two puts")
+    time.sleep(0.5)  # what a denied put would take to arrive after them
+    assert [g for g in got if g != b"probe"] == [b"learner", b"learner"]
     sub.undeclare()
 
     # a gateway queryable on ingest is never asked: with the learner gone, ingest gets no answer at all
