@@ -66,6 +66,10 @@ def test_100_steps_the_card_never_misses_a_walk_and_never_offers_a_refused_turn(
                 # from the accepted reply on, the card says walking and the moves are off
                 page.wait_for_function("() => !tl.pending", timeout=30000)
             page.wait_for_function(f"() => tl.walks.filter(w => w.done != null).length >= {STEPS}", timeout=30000)
+            # the last move tapped may still be walking when the STEPS-th step is done (on a loaded machine)
+            accepted = page.evaluate("() => tl.accepted")
+            st.wait(lambda: sum(1 for e in st.events if isinstance(e, c.StepDone) and e.decided_by != "agent")
+                    >= accepted, 30, "every accepted move walked")
             steps = [e for e in st.events if isinstance(e, c.StepDone)]
             log = page.evaluate("() => tl.log")
             tl = page.evaluate("() => ({taps: tl.taps, accepted: tl.accepted, refused: tl.refused})")
