@@ -532,7 +532,7 @@ def print_shoves(sec: dict) -> None:
     print(f"robots of {g['robots']} still up at {', '.join(f'{f:g}' for f in g['forces_n'])} N (digits in that order)")
     for name in ("default",) + GRID_BASELINES:
         for phase, row in g[name].items():
-            print(f"  {name.replace('_', ' '):22} {phase:9}" + "".join(f"{''.join(map(str, row[str(d)])):>6}"
+            print(f"  {name.replace('_', ' '):22} {phase:9}" + "".join(f"{''.join(map(str, row[str(d)])):>{len(GRID_FORCES) + 2}}"
                                                                    for d in DIRECTIONS_DEG))
         print(f"  {'':22} total {sum(sum(sum(r) for r in t.values()) for t in g[name].values())}")
     print("what the soles alone hold, without a step (the linear inverted pendulum's bound, ground truth at the onset):")

@@ -156,22 +156,22 @@ class CaptureStep:
         self.last: Sensed | None = None
 
     def _sense(self) -> Sensed:
-        """Sensed now; the joints' share of the CoM's velocity from the last sample on this support."""
-        prev = self.last if self.last is not None and self.last_support == self.support else None
-        s = sense(self.est, self.support, np.zeros(3), prev, self.t - self.last_t)
-        self.last, self.last_support, self.last_t = s, self.support, self.t
-        return s
-
-    def _sense_from(self, support: int) -> Sensed:
-        """This period's sample again, from the sole ``support``: the CoM's velocity is the last sample's,
-        turned into that sole's frame (sensed twice in one period, the joints' motion would read as none)."""
+        """Sensed now; the joints' share of the CoM's velocity from the last sample on this support. Sensed
+        again in the same period (a touch-down, another step, a first step by the other foot), it is this
+        period's sample, from the support now: a second sample would read the joints' motion as none."""
         old = self.last
-        T = old.soles[support]  # in the last sample's frame: its heading turns one frame into the other
-        R = np.eye(3)
-        R[:2, :2] = rotz2(-math.atan2(T[1, 0], T[0, 0]))
-        s = sense(self.est, support, np.zeros(3))
-        s.vel = R @ old.vel
-        self.last, self.last_support, self.last_t = s, support, self.t
+        if old is not None and self.t == self.last_t:
+            if self.last_support == self.support:
+                return old
+            T = old.soles[self.support]  # in the last sample's frame: its heading turns one frame into the other
+            R = np.eye(3)
+            R[:2, :2] = rotz2(-math.atan2(T[1, 0], T[0, 0]))
+            s = sense(self.est, self.support, np.zeros(3))
+            s.vel = R @ old.vel
+        else:
+            prev = old if old is not None and self.last_support == self.support else None
+            s = sense(self.est, self.support, np.zeros(3), prev, self.t - self.last_t)
+        self.last, self.last_support, self.last_t = s, self.support, self.t
         return s
 
     # ------------------------------------------------------------ start
@@ -188,7 +188,7 @@ class CaptureStep:
         swing = 1 - support if airborne else self._stepping_foot(s)
         self.support = 1 - swing
         if not airborne and swing == support:
-            s = self._sense_from(self.support)
+            s = self._sense()
         self._start_step(s, swing, airborne)
 
     def _stepping_foot(self, s: Sensed) -> int:
@@ -277,7 +277,7 @@ class CaptureStep:
     def _landed(self) -> None:
         """The foot is down: the IK takes the body as sensed and settles it (``_settle``: a DCM outside
         both feet from the next period on takes another step)."""
-        s = self.last  # this period's swing sample: sensed again now, the joints' motion would read as none
+        s = self._sense()
         self._sync(s)
         z = s.floor_z(self.support)
         self.feet = [level(T, 0.0) for T in s.soles]
@@ -294,7 +294,7 @@ class CaptureStep:
     def _step_again(self, s: Sensed) -> None:
         """Another step, by the foot farther from the DCM (the other one may not cross it)."""
         self.support = 1 - self._stepping_foot(s)
-        s = self._sense_from(self.support)
+        s = self._sense()
         self._sync(s)
         self._start_step(s, 1 - self.support, False)
 
