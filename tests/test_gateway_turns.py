@@ -108,18 +108,29 @@ def test_override_window_a_tap_at_half_the_window_overrides(browser, tmp_path):
             page.goto(f"{base}/?token={OP}")
             page.wait_for_selector("#conn[data-state=live]", timeout=15000)
             # the countdown is on screen, then the proposal goes away and the agent walks
-            page.wait_for_function("() => phase() === 'proposal'", timeout=30000)
-            assert page.is_visible("#proposal") and page.inner_text("#countdown-s").endswith(" s")
-            assert page.evaluate("() => tl.proposal.deadline_s") == 1.5
-            assert not page.is_disabled("#btn-walk") and page.is_visible("#qvals")
-            page.wait_for_function("() => phase() === 'walking'", timeout=10000)
-            assert page.is_hidden("#proposal") and page.is_disabled("#btn-walk")
+            # each look is taken in the page at the moment of the phase: a 0.3 s walk can be over, and the next
+            # proposal up, between two calls from here on a loaded machine
+            look = """(want) => phase() === want && {proposal: !$('proposal').hidden, countdown: $('countdown-s').textContent,
+                       deadline_s: tl.proposal && tl.proposal.deadline_s, walk_enabled: !$('btn-walk').disabled,
+                       qvals: !$('qvals').hidden}"""
+            seen = page.wait_for_function(look, arg="proposal", timeout=30000).json_value()
+            assert seen["proposal"] and seen["countdown"].endswith(" s") and seen["deadline_s"] == 1.5, seen
+            assert seen["walk_enabled"] and seen["qvals"], seen
+            seen = page.wait_for_function(look, arg="walking", timeout=10000).json_value()
+            assert not seen["proposal"] and not seen["walk_enabled"], seen
             got = tap_overrides(page, 10)
             print("tap to accept, ms: p50 %.1f p95 %.1f" % (got["tap_to_accept_ms_p50"], got["tap_to_accept_ms_p95"]))
-            assert got["overrides"] == 10, got["taps"]  # latency (target p95 < 100 ms): printed here, make bench
-            assert all(0.7 < t["landed_s"] < 0.9 for t in got["taps"]), got["taps"]
+            assert got["overrides"] == 10, "\n".join(map(str, got["taps"]))  # latency (target p95 < 100 ms): printed here, make bench
+            # at half the window, never earlier; a browser timer fires up to ~0.2 s late on a loaded machine
+            assert all(0.7 < t["landed_s"] < 1.0 for t in got["taps"]), "\n".join(map(str, got["taps"]))
             steps = [e for e in st.events if isinstance(e, c.StepDone)]
             assert sum(1 for s in steps if s.decided_by == "override") == 10
+            # how early the page closes the window: 1.5 times the median round trip, so one hiccup does not
+            # take half of the window from the next ten taps, while a slow link does
+            margin = "(ms) => { const keep = tl.commandMs; tl.commandMs = ms; const m = windowMargin(); " \
+                     "tl.commandMs = keep; return m; }"
+            assert page.evaluate(margin, [40] * 9 + [600]) == 150
+            assert page.evaluate(margin, [40] * 4 + [400] * 6) == 600
             page.context.close()
         finally:
             learner.close()

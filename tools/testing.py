@@ -116,8 +116,10 @@ def tap_overrides(page, n: int, at: float = 0.5) -> dict:
             setTimeout(() => {
                 const btn = document.getElementById('btn-' + ['walk', 'left', 'right'][(p.action + 1) % 3]);
                 const landed = (performance.now() - p._at) / 1000;
+                const offered = canDrive(), margin = windowMargin();
                 btn.click();
-                done({step: p.step, episode_id: p.episode_id, deadline_s: p.deadline_s, landed_s: landed});
+                done({step: p.step, episode_id: p.episode_id, deadline_s: p.deadline_s, landed_s: landed,
+                      offered: offered, margin_ms: margin});
             }, Math.max(0, left));
         };
         wait();
@@ -129,6 +131,7 @@ def tap_overrides(page, n: int, at: float = 0.5) -> dict:
                                "w.done != null)", arg=prop, timeout=60000)
         w = page.evaluate("(p) => tl.walks.find(w => w.episode_id === p.episode_id && w.step === p.step)", prop)
         out.append({"step": prop["step"], "deadline_s": prop["deadline_s"], "landed_s": prop["landed_s"],
+                    "offered": prop["offered"], "margin_ms": prop["margin_ms"],
                     "by": w.get("replyBy") or w["by"],
                     "tap_to_accept_ms": (w["accepted"] - w["tapAt"]) if w.get("tapAt") is not None else None})
     lat = sorted(r["tap_to_accept_ms"] for r in out if r["tap_to_accept_ms"] is not None)

@@ -77,11 +77,14 @@ function proposalLeft() {
 }
 // The page closes the override window this much before the arbiter does: a tap at the very end would
 // otherwise reach the arbiter after its window (the proposal's trip here plus the command's trip there).
-// At least WINDOW_MARGIN_MS; on a slow link (or a loaded machine) 1.5 times the slowest of the page's last
-// commands' round trips: a tap the arbiter would refuse is not offered.
+// At least WINDOW_MARGIN_MS; on a slow link (or a loaded machine) 1.5 times the median of the page's last
+// commands' round trips: a tap the arbiter would refuse is not offered. The median, not the slowest: one
+// 0.5 s hiccup made the slowest close half of a 1.5 s window for the next ten taps (beside a second make
+// test). A tap that does reach the arbiter late is refused there, and the page says so.
 const WINDOW_MARGIN_MS = 150;
 function windowMargin() {
-  return Math.max(WINDOW_MARGIN_MS, 1.5 * Math.max(0, ...tl.commandMs));
+  const ms = tl.commandMs.slice().sort((a, b) => a - b);
+  return Math.max(WINDOW_MARGIN_MS, ms.length ? 1.5 * ms[Math.floor(ms.length / 2)] : 0);
 }
 function phase() {
   const cur = tl.current || {};
