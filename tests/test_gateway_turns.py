@@ -125,12 +125,15 @@ def test_override_window_a_tap_at_half_the_window_overrides(browser, tmp_path):
             assert all(0.7 < t["landed_s"] < 1.0 for t in got["taps"]), "\n".join(map(str, got["taps"]))
             steps = [e for e in st.events if isinstance(e, c.StepDone)]
             assert sum(1 for s in steps if s.decided_by == "override") == 10
-            # how early the page closes the window: 1.5 times the median round trip, so one hiccup does not
-            # take half of the window from the next ten taps, while a slow link does
-            margin = "(ms) => { const keep = tl.commandMs; tl.commandMs = ms; const m = windowMargin(); " \
+            # how early the page closes a 1.5 s window: 1.5 times the median round trip, so one hiccup (or a
+            # slow first command) does not take half of the window from the next taps, while a slow link does;
+            # never more than half of it, or the page would never send another command to learn from
+            margin = "(ms) => { const keep = tl.commandMs; tl.commandMs = ms; const m = windowMargin(1500); " \
                      "tl.commandMs = keep; return m; }"
             assert page.evaluate(margin, [40] * 9 + [600]) == 150
+            assert page.evaluate(margin, [600]) == 150
             assert page.evaluate(margin, [40] * 4 + [400] * 6) == 600
+            assert page.evaluate(margin, [2000] * 10) == 750
             page.context.close()
         finally:
             learner.close()

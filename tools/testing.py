@@ -116,7 +116,7 @@ def tap_overrides(page, n: int, at: float = 0.5) -> dict:
             setTimeout(() => {
                 const btn = document.getElementById('btn-' + ['walk', 'left', 'right'][(p.action + 1) % 3]);
                 const landed = (performance.now() - p._at) / 1000;
-                const offered = canDrive(), margin = windowMargin();
+                const offered = canDrive(), margin = windowMargin(p.deadline_s * 1000);
                 btn.click();
                 done({step: p.step, episode_id: p.episode_id, deadline_s: p.deadline_s, landed_s: landed,
                       offered: offered, margin_ms: margin});

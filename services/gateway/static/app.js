@@ -73,18 +73,20 @@ function setConn(state, text) {
 function proposalLeft() {
   const p = tl.proposal, cur = tl.current;
   if (!p || p.episode_id !== cur.episode_id || p.step !== cur.step) return 0;
-  return Math.max(0, p.deadline_s * 1000 - windowMargin() - (performance.now() - p._at));
+  return Math.max(0, p.deadline_s * 1000 - windowMargin(p.deadline_s * 1000) - (performance.now() - p._at));
 }
 // The page closes the override window this much before the arbiter does: a tap at the very end would
 // otherwise reach the arbiter after its window (the proposal's trip here plus the command's trip there).
 // At least WINDOW_MARGIN_MS; on a slow link (or a loaded machine) 1.5 times the median of the page's last
-// commands' round trips: a tap the arbiter would refuse is not offered. The median, not the slowest: one
-// 0.5 s hiccup made the slowest close half of a 1.5 s window for the next ten taps (beside a second make
-// test). A tap that does reach the arbiter late is refused there, and the page says so.
-const WINDOW_MARGIN_MS = 150;
-function windowMargin() {
-  const ms = tl.commandMs.slice().sort((a, b) => a - b);
-  return Math.max(WINDOW_MARGIN_MS, ms.length ? 1.5 * ms[Math.floor(ms.length / 2)] : 0);
+// 10 commands' round trips, commands not yet made counting as quick: a tap the arbiter would refuse is not
+// offered. Not the slowest, and not the median of the first few: one 0.5 s hiccup then closed half of a
+// 1.5 s window for the next ten taps (beside a second make test). And never more than half the window: a
+// margin that closed it all would never see another command to learn that the link is quick again. A tap
+// that does reach the arbiter late is refused there, the page says so, and its round trip counts.
+const WINDOW_MARGIN_MS = 150, ROUND_TRIPS_KEPT = 10;
+function windowMargin(deadline_ms) {
+  const ms = tl.commandMs.concat(Array(ROUND_TRIPS_KEPT - tl.commandMs.length).fill(0)).sort((a, b) => a - b);
+  return Math.min(deadline_ms / 2, Math.max(WINDOW_MARGIN_MS, 1.5 * ms[ROUND_TRIPS_KEPT / 2]));
 }
 function phase() {
   const cur = tl.current || {};
@@ -127,7 +129,7 @@ async function send(name, btn, tapAt) {
   try {
     const r = await api("POST", "/api/command", body);
     tl.commandMs.push(performance.now() - sentAt);
-    if (tl.commandMs.length > 10) tl.commandMs.shift();
+    if (tl.commandMs.length > ROUND_TRIPS_KEPT) tl.commandMs.shift();
     if (r.ok) tl.accepted += 1; else if (r.status === 409 || r.status === 423) tl.refused += 1;
     if (r.ok) {
       startWalking(r.data.episode_id, r.data.step, r.data.decided_by, r.data.action);
@@ -482,7 +484,7 @@ function countdown() {
     const left = proposalLeft(), p = tl.proposal;
     if (p && left > 0) {
       $("countdown-s").textContent = (left / 1000).toFixed(1) + " s";
-      $("countdown").style.transform = `scaleX(${left / Math.max(1, p.deadline_s * 1000 - windowMargin())})`;
+      $("countdown").style.transform = `scaleX(${left / Math.max(1, p.deadline_s * 1000 - windowMargin(p.deadline_s * 1000))})`;
       if ($("turn").dataset.phase !== "proposal") renderTurn();
       countdownRaf = requestAnimationFrame(tick);
     } else {
