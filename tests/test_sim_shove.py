@@ -67,6 +67,14 @@ def test_a_swing_foot_the_fsrs_feel_on_the_floor_has_landed():
     assert not shove(DynamicFidelity(FLAT, seed=1, params=WalkParams(capture_touch_n=math.inf)), 135, 14.0, walking=True)
 
 
+def test_mid_walk_pushed_forwards_at_20_n_the_push_read_from_the_accelerometer_keeps_it_up():
+    # the DCM's departure alone sees this shove 0.3 s in, when the walk has turned the DCM back: the step then
+    # goes the wrong way. Read against what the feet's centre of pressure explains, it is seen within 60 ms.
+    f = DynamicFidelity(FLAT, seed=1)
+    assert shove(f, 0, 20.0, walking=True) and f.controller.recoveries >= 1
+    assert not shove(DynamicFidelity(FLAT, seed=1, params=WalkParams(capture_push_m_s2=0.0)), 0, 20.0, walking=True)
+
+
 def test_standing_pushed_forwards_at_20_n_it_stays_up():
     assert shove(DynamicFidelity(FLAT, seed=1), 0, 20.0)
 

@@ -432,6 +432,42 @@ class DcmMonitor:
         return math.hypot(fwd / p.capture_trigger_m, side / p.capture_trigger_lateral_m)
 
 
+class PushObserver:
+    """While walking: a push forwards read from the accelerometer. Over its centre of pressure p, a body
+    accelerates by omega^2 (c - p) horizontally (the inverted pendulum: the floor's push alone); what the torso's
+    accelerometer reads beyond that, forwards, for ``capture_push_periods`` control periods in a row, is an
+    outside force. It sees a 20 N shove forwards within 40-60 ms, where the DCM's departure (``DcmMonitor``)
+    took up to 0.3 s: the walk sways forwards by as much as the shove moves the DCM then. Only forwards: the walk
+    itself leaves up to 5 m/s^2 unexplained sideways (walking sideways, against the walk), which a 20 N shove
+    to the side does not reach, and a shove backwards the ankles take first. One forward kinematics per
+    control period."""
+
+    def __init__(self, estimator: PoseEstimator, p: WalkParams):
+        self.est, self.p = estimator, p
+        self.reset()
+
+    def reset(self) -> None:
+        self.r = np.zeros(2)
+        self.levels: list[float] = []
+
+    def push(self) -> float:
+        """The unexplained acceleration forwards in units of ``capture_push_m_s2`` (low-passed), the least of the
+        last ``capture_push_periods``: beyond 1, a capture step is due."""
+        est = self.est
+        T = est._soles_in_torso()
+        cop = est.centre_of_pressure(T)
+        if cop is None:  # in the air: no floor to read a push against
+            return 0.0
+        R = quat_to_matrix(est.q)
+        d = R @ (est.kin.com_world() - cop)
+        a = R @ np.asarray(est.accel_read)
+        self.r = 0.5 * self.r + 0.5 * (a[:2] - GRAVITY / max(0.15, float(d[2])) * d[:2])
+        heading = math.atan2(R[1, 0], R[0, 0])
+        forwards = math.cos(heading) * self.r[0] + math.sin(heading) * self.r[1]
+        self.levels = (self.levels + [forwards / self.p.capture_push_m_s2])[-self.p.capture_push_periods:]
+        return min(self.levels) if len(self.levels) == self.p.capture_push_periods else 0.0
+
+
 def distance_to_edge(poly: np.ndarray, p: np.ndarray, u: np.ndarray) -> float:
     """How far from ``p`` along the unit vector ``u`` the boundary of the convex polygon (counter-clockwise)
     is; 0 if ``p`` is not inside."""

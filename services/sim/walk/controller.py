@@ -23,7 +23,8 @@ from typing import Callable, Literal
 import numpy as np
 
 from teleolearn.sim.walk.balance import AnkleBalance
-from teleolearn.sim.walk.capture import CaptureStep, DcmMonitor, clamp_to_polygon, hull, level, sense, sole_corners
+from teleolearn.sim.walk.capture import (CaptureStep, DcmMonitor, PushObserver, clamp_to_polygon, hull, level, sense,
+                                         sole_corners)
 from teleolearn.sim.walk.engine import WalkEngine, planar, to_planar
 from teleolearn.sim.walk.estimator import EstimatorParams, PoseEstimator
 from teleolearn.sim.walk.getup import stall_torques
@@ -67,6 +68,7 @@ class MoveToController:
         self.balance = AnkleBalance(self.estimator, world.actuator_joints, self.p)
         self.capture = CaptureStep(self.engine, self.estimator, self.p)
         self.monitor = DcmMonitor(self.estimator, self.p)
+        self.observer = PushObserver(self.estimator, self.p)
         self.recoveries = 0  # capture steps taken, over the controller's life (bench, tests)
         self.walk_forces = world.model.actuator_forcerange.copy()
         st = stall_torques(world.actuator_joints)
@@ -151,6 +153,7 @@ class MoveToController:
         replans = n_tick = recoveries = 0
         q_prev = self.targets()
         self.monitor.reset()
+        self.observer.reset()
         while e.t < e.t_end and not fell:
             n_tick += 1
             e.tick()
@@ -166,6 +169,7 @@ class MoveToController:
                     break
                 corrected = stepped = False
                 self.monitor.reset()
+                self.observer.reset()
                 continue
             single = e.support_side() != "both"
             stepped |= single
@@ -212,8 +216,11 @@ class MoveToController:
         return float(np.linalg.norm(clamp_to_polygon(s.dcm, poly) - s.dcm)) > 1e-4
 
     def _shoved(self) -> bool:
-        """The DCM has left the plan (from the IMU): a capture step is due."""
-        return self.p.capture_trigger_m > 0 and self.monitor.departure() > 1.0
+        """The DCM has left the plan, or the robot is being pushed (from the IMU): a capture step is due."""
+        p = self.p
+        if p.capture_trigger_m <= 0:
+            return False
+        return self.monitor.departure() > 1.0 or (p.capture_push_m_s2 > 0 and self.observer.push() > 1.0)
 
     def _v_legs(self) -> np.ndarray:
         """The CoM velocity the legs are commanded now (plan frame): the walk's, or none standing."""

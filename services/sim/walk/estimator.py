@@ -85,6 +85,10 @@ class PoseEstimator:
         fsr = [[adr(f"{s}Fsr{c}") for c in ("FL", "FR", "RL", "RR")] for s in "LR"]
         assert all(f == list(range(f[0], f[0] + 4)) for f in fsr)  # contiguous: read as slices
         self.fsr = [(f[0], f[0] + 4) for f in fsr]
+        # where each foot's four FSRs sit in its sole frame (the NAO's spec: the model's sites), (2, 4, 4)
+        soles = [m.site(f"{s}_sole").id for s in "lr"]
+        self.fsr_at = np.array([[[*(m.site_pos[m.site(f"{s}Fsr{c}").id] - m.site_pos[soles[k]])[:2], 0.0, 1.0]
+                                 for c in ("FL", "FR", "RL", "RR")] for k, s in enumerate("LR")])
         self.enc = [adr(f"{j}_pos") for j in LEG_JOINTS]
         self.resolution = 2 * math.pi / 2 ** self.p.encoder_bits
         self.kin = placo.RobotWrapper(str(URDF))
@@ -94,6 +98,7 @@ class PoseEstimator:
         self.q = (1.0, 0.0, 0.0, 0.0)  # world <- torso
         self.bias = (0.0, 0.0, 0.0)  # gyro bias (rad/s)
         self.rate = (0.0, 0.0, 0.0)
+        self.accel_read = (0.0, 0.0, GRAVITY)  # the accelerometer's last sample (torso frame), as read
         self._block: list[list[float]] = []
         self._k = 0
         self.support = 0  # 0 left, 1 right
@@ -119,6 +124,17 @@ class PoseEstimator:
         sd = self.world.data.sensordata
         (l0, l1), (r0, r1) = self.fsr
         return sum(sd[l0:l1].tolist()), sum(sd[r0:r1].tolist())
+
+    def centre_of_pressure(self, T: tuple[np.ndarray, np.ndarray]) -> np.ndarray | None:
+        """The FSRs' centre of pressure (3,) in the torso frame, the soles ``T`` there; None unloaded."""
+        sd = self.world.data.sensordata
+        (l0, l1), (r0, r1) = self.fsr
+        f = np.concatenate([sd[l0:l1], sd[r0:r1]])
+        total = float(f.sum())
+        if total < 1.0:
+            return None
+        pts = np.concatenate([self.fsr_at[0] @ T[0].T, self.fsr_at[1] @ T[1].T])[:, :3]
+        return f @ pts / total
 
     def _noise(self) -> list[float]:
         """Six sensor noise samples (gyro xyz, accelerometer xyz), drawn in blocks (a draw per tick is slow)."""
@@ -169,6 +185,7 @@ class PoseEstimator:
         gx, gy, gz = gx + bx + nz[0], gy + by + nz[1], gz + bz + nz[2]
         self.rate = (gx, gy, gz)  # the gyro's sample, as the robot reads it
         ax, ay, az = ax + nz[3], ay + nz[4], az + nz[5]
+        self.accel_read = (ax, ay, az)
         w, x, y, z = self.q
         n = math.sqrt(ax * ax + ay * ay + az * az)
         # trust the accelerometer only near 1 g and while the torso turns slowly (not while falling)
