@@ -23,8 +23,16 @@ from typing import Callable, Literal
 import numpy as np
 
 from teleolearn.sim.walk.balance import AnkleBalance
-from teleolearn.sim.walk.capture import (CaptureStep, DcmMonitor, PushObserver, clamp_to_polygon, hull, level, sense,
-                                         sole_corners)
+from teleolearn.sim.walk.capture import (
+    CaptureStep,
+    DcmMonitor,
+    PushObserver,
+    clamp_to_polygon,
+    hull,
+    level,
+    sense,
+    sole_corners,
+)
 from teleolearn.sim.walk.engine import WalkEngine, planar, to_planar
 from teleolearn.sim.walk.estimator import EstimatorParams, PoseEstimator
 from teleolearn.sim.walk.getup import stall_torques
