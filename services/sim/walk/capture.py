@@ -352,7 +352,9 @@ class CaptureStep:
         if abs(d[0, 3]) < p.capture_tidy_m and abs(d[1, 3] - side * p.feet_spacing) < p.capture_tidy_m and abs(th) < 0.05:
             self.moves = []
         else:
-            over = self.feet[near][:3, 3] + self.feet[near][:3, :3] @ np.array([sum(SOLE_X) / 2, -side * 0.01, 0.0])
+            # over the staying sole's middle, 1 cm towards the foot that moves (1 cm away from it, as it was, put
+            # the CoM nearer the outer edge: a robot leaning out after a wide step tipped over it)
+            over = self.feet[near][:3, 3] + self.feet[near][:3, :3] @ np.array([sum(SOLE_X) / 2, side * 0.01, 0.0])
             mid = (self.feet[near][:3, 3] + target[:3, 3]) / 2  # over the ankles, as the stand has it
             over[2] = mid[2] = p.com_height
             s = p.capture_tidy_s
