@@ -449,24 +449,47 @@ class PushObserver:
         self.reset()
 
     def reset(self) -> None:
-        self.r = np.zeros(2)
+        self.r = 0.0  # the unexplained acceleration forwards, low-passed
         self.levels: list[float] = []
+        self.periods = 0
 
     def push(self) -> float:
         """The unexplained acceleration forwards in units of ``capture_push_m_s2`` (low-passed), the least of the
         last ``capture_push_periods``: beyond 1, a capture step is due."""
         est = self.est
-        T = est._soles_in_torso()
-        cop = est.centre_of_pressure(T)
-        if cop is None:  # in the air: no floor to read a push against
+        # the legs' forward kinematics (the encoders') every other period: the soles and the CoM in the torso
+        # frame move at the walk's speed, a few mm per period (0.1 m/s^2 here), and it costs half the observer.
+        # In floats, not numpy: on 3-vectors numpy's overhead is most of the cost, and this runs every period.
+        if self.periods % 2 == 0:
+            T = est._soles_in_torso()
+            self.feet = [(T[k][:3, :3].tolist(), T[k][:3, 3].tolist(), est.fsr_at[k][:, :2].tolist()) for k in (0, 1)]
+            self.com = est.kin.com_world().tolist()
+        self.periods += 1
+        sd = est.world.data.sensordata
+        cop, total = [0.0, 0.0, 0.0], 0.0
+        for (R_f, t_f, at), (i0, i1) in zip(self.feet, est.fsr):
+            f = sd[i0:i1].tolist()
+            w = f[0] + f[1] + f[2] + f[3]
+            if w <= 0.0:
+                continue
+            x = sum(fi * a[0] for fi, a in zip(f, at))
+            y = sum(fi * a[1] for fi, a in zip(f, at))
+            for i in range(3):  # w times the foot's centre of pressure, in the torso frame
+                cop[i] += R_f[i][0] * x + R_f[i][1] * y + t_f[i] * w
+            total += w
+        if total < 1.0:  # in the air: no floor to read a push against
             return 0.0
-        R = quat_to_matrix(est.q)
-        d = R @ (est.kin.com_world() - cop)
-        a = R @ np.asarray(est.accel_read)
-        self.r = 0.5 * self.r + 0.5 * (a[:2] - GRAVITY / max(0.15, float(d[2])) * d[:2])
-        heading = math.atan2(R[1, 0], R[0, 0])
-        forwards = math.cos(heading) * self.r[0] + math.sin(heading) * self.r[1]
-        self.levels = (self.levels + [forwards / self.p.capture_push_m_s2])[-self.p.capture_push_periods:]
+        d = [c - p / total for c, p in zip(self.com, cop)]
+        R = quat_to_matrix(est.q).tolist()
+        a = est.accel_read
+        dw = [R[i][0] * d[0] + R[i][1] * d[1] + R[i][2] * d[2] for i in range(3)]
+        k = GRAVITY / max(0.15, dw[2])
+        heading = math.atan2(R[1][0], R[0][0])
+        ch, sh = math.cos(heading), math.sin(heading)
+        # forwards: the accelerometer (world axes) less the pendulum's omega^2 (c - p)
+        fwd = sum((ch * R[0][j] + sh * R[1][j]) * a[j] for j in range(3)) - k * (ch * dw[0] + sh * dw[1])
+        self.r = 0.5 * self.r + 0.5 * fwd
+        self.levels = (self.levels + [self.r / self.p.capture_push_m_s2])[-self.p.capture_push_periods:]
         return min(self.levels) if len(self.levels) == self.p.capture_push_periods else 0.0
 
 

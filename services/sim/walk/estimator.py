@@ -86,6 +86,7 @@ class PoseEstimator:
         assert all(f == list(range(f[0], f[0] + 4)) for f in fsr)  # contiguous: read as slices
         self.fsr = [(f[0], f[0] + 4) for f in fsr]
         # where each foot's four FSRs sit in its sole frame (the NAO's spec: the model's sites), (2, 4, 4)
+        # homogeneous, in ``fsr`` order
         soles = [m.site(f"{s}_sole").id for s in "lr"]
         self.fsr_at = np.array([[[*(m.site_pos[m.site(f"{s}Fsr{c}").id] - m.site_pos[soles[k]])[:2], 0.0, 1.0]
                                  for c in ("FL", "FR", "RL", "RR")] for k, s in enumerate("LR")])
@@ -124,17 +125,6 @@ class PoseEstimator:
         sd = self.world.data.sensordata
         (l0, l1), (r0, r1) = self.fsr
         return sum(sd[l0:l1].tolist()), sum(sd[r0:r1].tolist())
-
-    def centre_of_pressure(self, T: tuple[np.ndarray, np.ndarray]) -> np.ndarray | None:
-        """The FSRs' centre of pressure (3,) in the torso frame, the soles ``T`` there; None unloaded."""
-        sd = self.world.data.sensordata
-        (l0, l1), (r0, r1) = self.fsr
-        f = np.concatenate([sd[l0:l1], sd[r0:r1]])
-        total = float(f.sum())
-        if total < 1.0:
-            return None
-        pts = np.concatenate([self.fsr_at[0] @ T[0].T, self.fsr_at[1] @ T[1].T])[:, :3]
-        return f @ pts / total
 
     def _noise(self) -> list[float]:
         """Six sensor noise samples (gyro xyz, accelerometer xyz), drawn in blocks (a draw per tick is slow)."""
