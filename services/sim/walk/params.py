@@ -64,9 +64,9 @@ class WalkParams:
     capture_trigger_lateral_m: float = 0.05
     capture_rate_alpha: float = 0.5  # low-pass of the gyro's rate per control period
     # ... or a push forwards read from the accelerometer beyond what the feet's centre of pressure explains
-    # (capture.py, PushObserver), held this many control periods (0 m/s^2: not read). Unshoved walks hold at most
-    # 2.6 m/s^2 for 3 periods (the thesis's moves, backwards and sideways, 24 walks each); a 20 N shove forwards
-    # reads about 5; 3 m/s^2 fired on unshoved walks
+    # (capture.py, PushObserver), held this many control periods (0 m/s^2: not read). A 20 N shove forwards reads
+    # 4-5; unshoved, 2.5 m/s^2 fired 44-84 times in 300 actions, 3 and 4 never in 1200 (the thesis's moves,
+    # backwards and sideways, drawn floors)
     capture_push_m_s2: float = 4.0
     capture_push_periods: int = 3
     capture_standing_margin_m: float = -0.01  # standing: a step once the sensed DCM is this near the soles' edge
