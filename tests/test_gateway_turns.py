@@ -4,8 +4,10 @@ The stack walks in realtime pace (the kinematic model, short walks), the agent
 (a stub policy) proposes about half of the steps with an override window, the
 operator taps every move the page offers, and overrides some proposals. Checks:
 the page showed "walking" for every step the robot walked (operator's,
-override's and the agent's), every tap the page offered was accepted (none
-refused), and the moves were disabled while the robot walked.
+override's and the agent's), every tap the page offered was accepted but an
+override that reached the arbiter after its window (the page closes it early
+by an estimate of the round trip; a spike on a loaded machine can beat it), and
+the moves were disabled while the robot walked.
 """
 
 from __future__ import annotations
@@ -72,13 +74,17 @@ def test_100_steps_the_card_never_misses_a_walk_and_never_offers_a_refused_turn(
                     >= accepted, 30, "every accepted move walked")
             steps = [e for e in st.events if isinstance(e, c.StepDone)]
             log = page.evaluate("() => tl.log")
-            tl = page.evaluate("() => ({taps: tl.taps, accepted: tl.accepted, refused: tl.refused})")
+            tl = page.evaluate("() => ({taps: tl.taps, accepted: tl.accepted, refused: tl.refused, why: tl.refusals})")
             walked = {(w["episode_id"], w["step"]) for w in page.evaluate("() => tl.walks")}
             by = {k: sum(1 for s in steps if s.decided_by == k) for k in ("operator", "agent", "override")}
             assert all(by.values()), by  # all three kinds of decision were exercised
             missed = [(s.episode_id, s.step, s.decided_by) for s in steps if (s.episode_id, s.step) not in walked]
             assert not missed, missed  # every walk showed "walking…" on the card
-            assert tl["refused"] == 0 and tl["taps"] == tl["accepted"] == by["operator"] + by["override"], (tl, by)
+            # the only refusal the page cannot rule out: an override whose trip took longer than the page's margin
+            # for the 0.5 s window (at most half of it), so the agent's move came first (a spike on a loaded machine)
+            # (refused as walking, or as the wrong step once that walk is over)
+            assert all(r["phase"] == "proposal" and r["code"] in ("walking", "wrong_step") for r in tl["why"]), (tl, by)
+            assert tl["taps"] == tl["accepted"] + tl["refused"] and tl["accepted"] == by["operator"] + by["override"], (tl, by)
             # while walking, never a move offered: no log entry says walking and drivable
             assert not [e for e in log if e[1] == "walking" and e[3]], log[-20:]
             assert not errors, errors

@@ -25,6 +25,7 @@ const tl = window.tl = {
   view: { on: false, frames: { follow: 0, head: 0 }, fps: { follow: 0, head: 0 } },
   taps: 0, accepted: 0, refused: 0,  // commands this page sent, and how the arbiter answered
   commandMs: [],        // the round trips (ms) of the last 10 commands: how early the override window closes
+  refusals: [],         // the last commands the arbiter refused: {code, phase} (the phase the page was in at the tap)
   walks: [],            // {step, by, accepted, done, duration}: wall time of each walk against its sim time
   log: [],              // what the page showed, for tests: [t, phase, step, canDrive]
 };
@@ -120,6 +121,7 @@ function startWalking(episode_id, step, by, action) {
 async function send(name, btn, tapAt) {
   const cur = tl.current || {};
   const body = { step: cur.step == null ? 0 : cur.step, action: name };
+  const tappedIn = phase();
   if (cur.episode_id) body.episode_id = cur.episode_id;
   tl.pending = true;
   renderTurn();
@@ -137,6 +139,8 @@ async function send(name, btn, tapAt) {
       if (w && tapAt != null) { w.tapAt = tapAt; w.replyBy = r.data.decided_by; }
       toast(`${name} — step ${r.data.step}` + (r.data.decided_by === "override" ? " (you overrode the agent)" : ""), "ok", 1200);
     } else if (r.status === 409) {
+      tl.refusals.push({ code: r.data && r.data.code, phase: tappedIn });
+      if (tl.refusals.length > 100) tl.refusals.shift();
       toast("Refused: " + detail(r), "error");
     } else if (r.status === 423) {
       toast(`Control is held by ${r.data.holder}.`, "error");
