@@ -441,11 +441,12 @@ class PushObserver:
     outside force. It sees a 20 N shove forwards within 40-60 ms, where the DCM's departure (``DcmMonitor``)
     took up to 0.3 s: the walk sways forwards by as much as the shove moves the DCM then. Only forwards: the walk
     itself leaves up to 5 m/s^2 unexplained sideways (walking sideways, against the walk), which a 20 N shove
-    to the side does not reach, and a shove backwards the ankles take first. One forward kinematics per
-    control period."""
+    to the side does not reach, and a shove backwards the ankles take first. The legs' forward kinematics
+    every other control period: 24 us a period."""
 
     def __init__(self, estimator: PoseEstimator, p: WalkParams):
         self.est, self.p = estimator, p
+        self.fsr_at = [estimator.fsr_at[k][:, :2].tolist() for k in (0, 1)]  # each foot's FSRs in its sole frame
         self.reset()
 
     def reset(self) -> None:
@@ -462,7 +463,7 @@ class PushObserver:
         # In floats, not numpy: on 3-vectors numpy's overhead is most of the cost, and this runs every period.
         if self.periods % 2 == 0:
             T = est._soles_in_torso()
-            self.feet = [(T[k][:3, :3].tolist(), T[k][:3, 3].tolist(), est.fsr_at[k][:, :2].tolist()) for k in (0, 1)]
+            self.feet = [(T[k][:3, :3].tolist(), T[k][:3, 3].tolist(), self.fsr_at[k]) for k in (0, 1)]
             self.com = est.kin.com_world().tolist()
         self.periods += 1
         sd = est.world.data.sensordata
