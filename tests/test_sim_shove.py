@@ -44,8 +44,17 @@ def test_standing_survives_19_n_from_four_directions(heading):
 
 
 @pytest.mark.parametrize("heading", [0, 90, 180, 270])
-def test_mid_walk_survives_12_n_from_four_directions(heading):
-    assert shove(DynamicFidelity(FLAT, seed=1), heading, 12.0, walking=True)
+def test_mid_walk_survives_14_n_from_four_directions(heading):
+    assert shove(DynamicFidelity(FLAT, seed=1), heading, 14.0, walking=True)
+
+
+def test_mid_walk_weak_shoves_backwards_are_survived():
+    # one robot after another, 1-6 N: two of them fell at 5 N when, after a wide first step, the second was
+    # taken by the foot carrying the robot (the DCM was on its side); the foot whose step catches the DCM steps
+    for seed in (2, 3):
+        f = DynamicFidelity(FLAT, seed=seed)
+        for tenths in range(10, 61, 5):
+            assert shove(f, 180, tenths / 10, walking=True), (seed, tenths / 10)
 
 
 def test_capture_steps_catch_a_shove_the_walk_alone_does_not():
@@ -81,8 +90,10 @@ def test_standing_pushed_forwards_at_20_n_it_stays_up():
 
 @pytest.mark.parametrize("heading", [90, 270])
 def test_standing_pushed_sideways_at_20_n_the_arms_and_the_ankle_roll_keep_it_up(heading):
-    assert shove(DynamicFidelity(FLAT, seed=1), heading, 20.0)
-    assert not shove(DynamicFidelity(FLAT, seed=1, params=NO_ARMS_NOR_ANKLE_ROLL), heading, 20.0)
+    robots = (1, 2, 3)  # their sensor noise differs: without the arms one of them stood pushed to its left
+    assert all(shove(DynamicFidelity(FLAT, seed=s), heading, 20.0) for s in robots)
+    fell = sum(not shove(DynamicFidelity(FLAT, seed=s, params=NO_ARMS_NOR_ANKLE_ROLL), heading, 20.0) for s in robots)
+    assert fell >= 2
 
 
 def test_the_ankle_strategy_survives_a_shove_the_stiff_stand_does_not():

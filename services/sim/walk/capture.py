@@ -18,8 +18,8 @@ across the other foot; the trunk keeps the tilt it had when the recovery
 began, so the commanded body matches the tipped one and the support sole
 comes back flat on the floor. Once the DCM is inside the feet it is brought
 to rest over their middle; a step that could not catch it (reach) is
-followed by another with the other foot. The walk then plans again from
-the new stance (``controller.py``).
+followed by another, by the foot whose step leaves the DCM inside the
+feet. The walk then plans again from the new stance (``controller.py``).
 """
 
 from __future__ import annotations
@@ -185,7 +185,7 @@ class CaptureStep:
         self.t, self.steps = 0.0, 0
         self.last, self.last_support, self.last_t = s, support, 0.0
         airborne = s.soles[1 - support][2, 3] - s.floor_z(support) > self.p.capture_airborne_m
-        swing = 1 - support if airborne else self._stepping_foot(s)
+        swing = 1 - support if airborne else self._capturing_foot(s)
         self.support = 1 - swing
         if not airborne and swing == support:
             s = self._sense()
@@ -225,17 +225,34 @@ class CaptureStep:
     def _target(self, s: Sensed) -> np.ndarray:
         """Where the swing foot lands (G, level): the sole's middle where the DCM will be at touch-down,
         within the leg's reach, on its own side of the support foot."""
+        return self._landing(s, self.swing, max(0.02, self.T_step - (self.t - self.t_step0)))[0]
+
+    def _landing(self, s: Sensed, swing: int, rest: float) -> tuple[np.ndarray, np.ndarray]:
+        """(where the ``swing`` foot lands, where the DCM is then) for a touch-down ``rest`` s from now, the
+        other foot carrying the robot with its centre of pressure at its sole's edge towards the DCM."""
         p = self.p
-        T_s = level(s.soles[self.support])
-        rest = max(0.02, self.T_step - (self.t - self.t_step0))
+        T_s = level(s.soles[1 - swing])
         xi = s.dcm
         zmp = clamp_to_polygon(xi, sole_corners(T_s, p.capture_zmp_margin))
         xi_T = zmp + (xi - zmp) * math.exp(s.omega * rest)
         r = rotz2(-math.atan2(T_s[1, 0], T_s[0, 0])) @ (xi_T - T_s[:2, 3])  # in the support sole's frame
-        side = 1.0 if self.swing == 0 else -1.0
+        side = 1.0 if swing == 0 else -1.0
         ax = min(p.capture_reach_forward_m, max(-p.capture_reach_backward_m, float(r[0]) - sum(SOLE_X) / 2))
         ay = side * min(p.capture_width_max_m, max(p.capture_width_min_m, side * float(r[1])))
-        return T_s @ planar(ax, ay, 0.0)
+        return T_s @ planar(ax, ay, 0.0), xi_T
+
+    def _capturing_foot(self, s: Sensed) -> int:
+        """From both feet on the floor: the foot whose step leaves the DCM, at touch-down, nearest the feet (the
+        other one may be unable to reach where it goes: across the stepping foot, or beyond its reach); if
+        both catch it, ``_stepping_foot``'s choice."""
+        miss = []
+        for swing in (0, 1):
+            target, xi_T = self._landing(s, swing, self.p.capture_step_s)
+            feet = hull(np.vstack([sole_corners(level(s.soles[1 - swing]), 0.0), sole_corners(target, 0.0)]))
+            miss.append(float(np.linalg.norm(clamp_to_polygon(xi_T, feet) - xi_T)))
+        if max(miss) < 1e-4:
+            return self._stepping_foot(s)
+        return int(np.argmin(miss))
 
     # ------------------------------------------------------------ every control period
     def control(self) -> bool:
@@ -292,8 +309,8 @@ class CaptureStep:
         return float(np.linalg.norm(clamp_to_polygon(s.dcm, poly) - s.dcm)) > 1e-4
 
     def _step_again(self, s: Sensed) -> None:
-        """Another step, by the foot farther from the DCM (the other one may not cross it)."""
-        self.support = 1 - self._stepping_foot(s)
+        """Another step, by the foot whose step catches the DCM (``_capturing_foot``)."""
+        self.support = 1 - self._capturing_foot(s)
         s = self._sense()
         self._sync(s)
         self._start_step(s, 1 - self.support, False)
