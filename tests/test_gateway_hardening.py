@@ -169,6 +169,19 @@ def test_a_partial_header_is_dropped_after_the_header_timeout(gw):
         server.stop()
 
 
+def test_a_slow_tls_client_is_served_after_a_short_head_timeout_gateway_ran(gw):
+    """asyncio's TLS handshake timeout is one per process: another gateway's 1 s must not stay with this one (10 s)."""
+    cfg = loopback_config(gw["cfg"].bus.connect[0], namespace=gw["cfg"].bus.namespace)
+    cfg.gateway.certificate, cfg.gateway.private_key = gw["cfg"].gateway.certificate, gw["cfg"].gateway.private_key
+    cfg.gateway.header_timeout_s = 1.0
+    ServerThread(create_app(cfg, status_poll_s=0.5), cfg.gateway.port, cfg=cfg).start().stop()
+    raw = socket.create_connection(("127.0.0.1", gw["cfg"].gateway.port), timeout=10)
+    time.sleep(2.0)  # the TCP connection open, no ClientHello yet: beyond 1 s, within 10 s
+    with ca_context(gw).wrap_socket(raw, server_hostname="127.0.0.1") as s:
+        s.sendall(b"GET /healthz HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n")
+        assert s.recv(4096).startswith(b"HTTP/1.1 200")
+
+
 def test_connections_beyond_the_limit_get_503(gw):
     port, limit = gw["cfg"].gateway.port, gw["cfg"].gateway.max_connections
     held = []

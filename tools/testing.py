@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio.constants
 import tempfile
 import threading
 import time
@@ -30,6 +31,9 @@ class ServerThread:
 
     def __init__(self, app, port: int, host: str = "127.0.0.1", cfg: Config | None = None):
         """With ``cfg``: exactly as the gateway service serves (guards, HTTPS when configured)."""
+        # server_config sets asyncio's TLS handshake timeout, which is process-wide: put back at stop, so that a
+        # short-lived server with a 1 s head timeout does not leave it to every later server in the process
+        self._handshake_timeout = asyncio.constants.SSL_HANDSHAKE_TIMEOUT
         if cfg is not None:
             from teleolearn.gateway.service import server_config
 
@@ -66,6 +70,7 @@ class ServerThread:
     def stop(self) -> None:
         self.server.should_exit = True
         self.thread.join(timeout=10)
+        asyncio.constants.SSL_HANDSHAKE_TIMEOUT = self._handshake_timeout
 
 
 class StubLearner:
