@@ -214,9 +214,13 @@ def test_access_log_never_contains_a_token(gw, caplog):
         cl.get("/api/state", headers={"Authorization": f"Bearer {tokens['operator']}"})
         cl.get(f"/api/state?x=1&token={tokens['operator']}&y=2")
         ctx = ssl.create_default_context(cafile=str(gw["certs"] / "ca.pem"))
-        with ws_connect(gw["url"].replace("https", "wss") + f"/ws?token={tokens['viewer']}&client_id=l",
-                        ssl=ctx, open_timeout=10) as ws:
-            ws.recv(timeout=10)
+        try:  # once, at load 11-13, this handshake got no answer in 10 s: if it happens again, say what the server was doing
+            with ws_connect(gw["url"].replace("https", "wss") + f"/ws?token={tokens['viewer']}&client_id=l",
+                            ssl=ctx, open_timeout=10) as ws:
+                ws.recv(timeout=10)
+        except TimeoutError as e:
+            raise AssertionError(f"WebSocket timed out ({e}); {gw['server'].diagnose()}") from e
+        assert "server thread alive: True" in gw["server"].diagnose()  # the diagnosis itself works
         deadline = time.monotonic() + 5
         while sum("/ws" in r.getMessage() for r in caplog.records) < 1 and time.monotonic() < deadline:
             time.sleep(0.05)

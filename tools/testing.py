@@ -67,6 +67,20 @@ class ServerThread:
     def app_state(self):
         return self.server.config.app.state.gw
 
+    def diagnose(self) -> str:
+        """What a test prints when a request to this server times out: is the thread alive, how many connections
+        and tasks it holds, how long its event loop takes to run a no-op, asyncio's TLS handshake timeout."""
+        state = self.server.server_state
+        t0 = time.monotonic()
+        try:
+            self.call(lambda: None)
+            lag = f"{1000 * (time.monotonic() - t0):.0f} ms"
+        except Exception as e:  # noqa: BLE001 - a diagnosis reports, never raises
+            lag = f"no answer ({type(e).__name__})"
+        return (f"server thread alive: {self.thread.is_alive()}; connections: {len(state.connections)}; "
+                f"tasks: {len(state.tasks)}; event loop no-op: {lag}; "
+                f"TLS handshake timeout: {asyncio.constants.SSL_HANDSHAKE_TIMEOUT} s")
+
     def stop(self) -> None:
         self.server.should_exit = True
         self.thread.join(timeout=10)
