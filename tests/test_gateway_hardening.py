@@ -7,6 +7,7 @@ backbone (tests/support/fake_backbone.py) on loopback.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import socket
@@ -32,6 +33,18 @@ pytestmark = pytest.mark.timeout(90)
 
 def ca_context(gw) -> ssl.SSLContext:
     return ssl.create_default_context(cafile=str(gw["certs"] / "ca.pem"))
+
+
+@contextlib.contextmanager
+def wss(gw, path: str, **kw):
+    """A WebSocket to the module's gateway; a handshake that times out says what the server was doing (it did
+    twice under load, 10 s without the HTTP 101 after the TLS handshake: not explained yet)."""
+    try:
+        ws = ws_connect(gw["url"].replace("https", "wss") + path, ssl=ca_context(gw), open_timeout=10, **kw)
+    except TimeoutError as e:
+        raise AssertionError(f"WebSocket handshake timed out ({e}); {gw['server'].diagnose()}") from e
+    with ws:
+        yield ws
 
 
 @pytest.fixture(scope="module")
@@ -99,9 +112,7 @@ def test_url_token_is_exchanged_for_an_httponly_samesite_cookie(gw):
     assert page.status_code == 200 and "<html" in page.text.lower()
     assert cl.get("/api/info").json()["role"] == "operator"
     sid = cl.cookies.get("tl_session")
-    ws_url = gw["url"].replace("https", "wss") + "/ws?client_id=c1"
-    ctx = ssl.create_default_context(cafile=str(gw["certs"] / "ca.pem"))
-    with ws_connect(ws_url, ssl=ctx, additional_headers={"Cookie": f"tl_session={sid}"}, open_timeout=10) as ws:
+    with wss(gw, "/ws?client_id=c1", additional_headers={"Cookie": f"tl_session={sid}"}) as ws:
         assert json.loads(ws.recv(timeout=10))["data"]["role"] == "operator"
     # the cookie is signed, not stored: a restarted gateway (same data folder) still honours it;
     # a tampered one (the viewer's cookie relabelled operator) is refused
@@ -213,13 +224,8 @@ def test_access_log_never_contains_a_token(gw, caplog):
         cl.get(f"/?token={tokens['operator']}")
         cl.get("/api/state", headers={"Authorization": f"Bearer {tokens['operator']}"})
         cl.get(f"/api/state?x=1&token={tokens['operator']}&y=2")
-        ctx = ssl.create_default_context(cafile=str(gw["certs"] / "ca.pem"))
-        try:  # once, at load 11-13, this handshake got no answer in 10 s: if it happens again, say what the server was doing
-            with ws_connect(gw["url"].replace("https", "wss") + f"/ws?token={tokens['viewer']}&client_id=l",
-                            ssl=ctx, open_timeout=10) as ws:
-                ws.recv(timeout=10)
-        except TimeoutError as e:
-            raise AssertionError(f"WebSocket timed out ({e}); {gw['server'].diagnose()}") from e
+        with wss(gw, f"/ws?token={tokens['viewer']}&client_id=l") as ws:
+            ws.recv(timeout=10)
         assert "server thread alive: True" in gw["server"].diagnose()  # the diagnosis itself works
         deadline = time.monotonic() + 5
         while sum("/ws" in r.getMessage() for r in caplog.records) < 1 and time.monotonic() < deadline:

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import asyncio.constants
+import sys
 import tempfile
 import threading
 import time
+import traceback
 import uuid
 
 import uvicorn
@@ -69,7 +71,8 @@ class ServerThread:
 
     def diagnose(self) -> str:
         """What a test prints when a request to this server times out: is the thread alive, how many connections
-        and tasks it holds, how long its event loop takes to run a no-op, asyncio's TLS handshake timeout."""
+        and tasks it holds, how long its event loop takes to run a no-op, asyncio's TLS handshake timeout, and
+        where the server thread is."""
         state = self.server.server_state
         t0 = time.monotonic()
         try:
@@ -77,9 +80,11 @@ class ServerThread:
             lag = f"{1000 * (time.monotonic() - t0):.0f} ms"
         except Exception as e:  # noqa: BLE001 - a diagnosis reports, never raises
             lag = f"no answer ({type(e).__name__})"
+        frame = sys._current_frames().get(self.thread.ident)
+        stack = "".join(traceback.format_stack(frame)) if frame is not None else "-"
         return (f"server thread alive: {self.thread.is_alive()}; connections: {len(state.connections)}; "
                 f"tasks: {len(state.tasks)}; event loop no-op: {lag}; "
-                f"TLS handshake timeout: {asyncio.constants.SSL_HANDSHAKE_TIMEOUT} s")
+                f"TLS handshake timeout: {asyncio.constants.SSL_HANDSHAKE_TIMEOUT} s; the server thread now:\n{stack}")
 
     def stop(self) -> None:
         self.server.should_exit = True
