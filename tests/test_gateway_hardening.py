@@ -37,8 +37,9 @@ def ca_context(gw) -> ssl.SSLContext:
 
 @contextlib.contextmanager
 def wss(gw, path: str, **kw):
-    """A WebSocket to the module's gateway; a handshake that times out says what the server was doing (it did
-    twice under load, 10 s without the HTTP 101 after the TLS handshake: not explained yet)."""
+    """A WebSocket to the module's gateway; a handshake that times out says what the server was doing. It did,
+    rarely, under load: 10 s without the HTTP 101, the client's TLS handshake done and the server's not (no
+    connection reached the HTTP protocol, the event loop idle); not explained yet."""
     try:
         ws = ws_connect(gw["url"].replace("https", "wss") + path, ssl=ca_context(gw), open_timeout=10, **kw)
     except TimeoutError as e:
@@ -136,7 +137,7 @@ def test_body_over_64_kib_is_refused_before_it_is_read(gw):
     assert r.status_code == 413
     # declared length only (nothing sent yet): the answer comes without reading a byte
     port = gw["cfg"].gateway.port
-    ctx = ssl.create_default_context(cafile=str(gw["certs"] / "ca.pem"))
+    ctx = ca_context(gw)
     with ctx.wrap_socket(socket.create_connection(("127.0.0.1", port), timeout=5), server_hostname="127.0.0.1") as s:
         t1 = time.monotonic()
         s.sendall(b"POST /api/command HTTP/1.1\r\nHost: x\r\nContent-Length: 104857600\r\n\r\n")
@@ -196,7 +197,7 @@ def test_a_slow_tls_client_is_served_after_a_short_head_timeout_gateway_ran(gw):
 def test_connections_beyond_the_limit_get_503(gw):
     port, limit = gw["cfg"].gateway.port, gw["cfg"].gateway.max_connections
     held = []
-    ctx = ssl.create_default_context(cafile=str(gw["certs"] / "ca.pem"))
+    ctx = ca_context(gw)
     try:
         for _ in range(limit + 3):
             held.append(ctx.wrap_socket(socket.create_connection(("127.0.0.1", port), timeout=5),
