@@ -12,6 +12,7 @@ import json
 import logging
 import socket
 import ssl
+import threading
 import time
 
 import httpx
@@ -38,8 +39,9 @@ def ca_context(gw) -> ssl.SSLContext:
 @contextlib.contextmanager
 def wss(gw, path: str, **kw):
     """A WebSocket to the module's gateway; a handshake that times out says what the server was doing. It did,
-    rarely, under load: 10 s without the HTTP 101, the client's TLS handshake done and the server's not (no
-    connection reached the HTTP protocol, the event loop idle); not explained yet."""
+    1 run in 62 under load, before the gateway stopped sending TLS session tickets: the server idle, the client
+    stalled (websockets' sync client reads in a thread while it writes the upgrade, and a ticket processed
+    under that write stalls OpenSSL: test_a_client_reading_in_one_thread_while_it_writes_in_another_...)."""
     try:
         ws = ws_connect(gw["url"].replace("https", "wss") + path, ssl=ca_context(gw), open_timeout=10, **kw)
     except TimeoutError as e:
@@ -192,6 +194,25 @@ def test_a_slow_tls_client_is_served_after_a_short_head_timeout_gateway_ran(gw):
     with ca_context(gw).wrap_socket(raw, server_hostname="127.0.0.1") as s:
         s.sendall(b"GET /healthz HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n")
         assert s.recv(4096).startswith(b"HTTP/1.1 200")
+
+
+def test_a_client_reading_in_one_thread_while_it_writes_in_another_is_answered(gw):
+    """As websockets' sync client does: a thread blocked in recv, then the request sent on the same TLS socket.
+    A TLS 1.3 session ticket arriving under that write stalled 3 % of such connections; the gateway sends none."""
+    ctx = ca_context(gw)
+    for i in range(200):
+        raw = socket.create_connection(("127.0.0.1", gw["cfg"].gateway.port), timeout=10)
+        raw.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        with ctx.wrap_socket(raw, server_hostname="127.0.0.1") as s:
+            assert s.version() == "TLSv1.3"
+            s.settimeout(None)
+            answer: list[bytes] = []
+            reader = threading.Thread(target=lambda: answer.append(s.recv(4096)), daemon=True)
+            reader.start()
+            s.sendall(b"GET /healthz HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n")
+            reader.join(10)
+            assert answer and answer[0].startswith(b"HTTP/1.1 200"), f"connection {i}: no answer in 10 s"
+            assert not s.session.has_ticket
 
 
 def test_connections_beyond_the_limit_get_503(gw):

@@ -18,6 +18,7 @@ import logging
 import os
 import secrets
 import signal
+import ssl
 import sys
 from pathlib import Path
 
@@ -49,12 +50,24 @@ def lan_https(cfg) -> None:
         g.certificate, g.private_key = str(cert), str(key)
 
 
+def _tls_without_session_tickets(config: uvicorn.Config, default) -> ssl.SSLContext:
+    """uvicorn's TLS context, sending no TLS 1.3 session tickets. A ticket reaches the client just after the
+    handshake, unasked; a client that reads its TLS socket in one thread while it writes in another
+    (websockets' sync client, so tools/teleop's; many hand-written ones) then has OpenSSL process the ticket
+    under the write, which OpenSSL does not allow: 31 stalled first requests in 1000 connections, none
+    without tickets (the package README's "HTTPS"). A ticket only saves a reconnecting client a handshake."""
+    context = default()
+    context.num_tickets = 0
+    return context
+
+
 def server_config(app, cfg) -> uvicorn.Config:
     """uvicorn as the gateway runs it: guarded HTTP (body limit in the app, head timeout, connection
     limit), HTTPS when a certificate is set, and no uvicorn access log (its lines carry the query,
     tokens included; the app's own access log redacts them)."""
     g = cfg.gateway
-    tls = {"ssl_certfile": g.certificate, "ssl_keyfile": g.private_key} if g.certificate else {}
+    tls = {"ssl_certfile": g.certificate, "ssl_keyfile": g.private_key,
+           "ssl_context_factory": _tls_without_session_tickets} if g.certificate else {}
     if tls:
         # The TLS handshake comes before the HTTP protocol sees the connection, and uvicorn passes no handshake
         # timeout: asyncio's default (read at each accept) is set here, else a silent client holds a socket
