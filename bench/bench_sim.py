@@ -69,6 +69,7 @@ import time
 from datetime import datetime, timezone
 from pathlib import Path
 
+import mujoco
 import numpy as np
 from tqdm import tqdm
 
@@ -100,7 +101,7 @@ def physics_rtf(seconds: float, dt: float) -> tuple[float, float]:
     w.reset((0.0, 0.0, 0.0))
     n = int(seconds / dt)
     c, t = time.process_time(), time.perf_counter()
-    w.step(n)
+    mujoco.mj_step(w.model, w.data, nstep=n)  # every sensor in every step, as MuJoCo steps a model
     return n * dt / (time.process_time() - c), n * dt / (time.perf_counter() - t)
 
 
@@ -169,7 +170,7 @@ def run_episodes(n: int, seed: int, length: int = 10) -> dict:
             rows[i].append(error(start, THESIS[i], res.pose))
             durations[i].append(res.duration)
         c = time.process_time()
-        bare.step(bare_n)
+        mujoco.mj_step(bare.model, bare.data, nstep=bare_n)
         bare_cpu += time.process_time() - c
         bare_sim += bare_n * bare.model.opt.timestep
         est, true = fid.estimated_pose, fid.pose

@@ -20,6 +20,7 @@ SCENE = MODEL_DIR / "scene.xml"
 STAND = json.loads((MODEL_DIR / "stand.json").read_text())
 
 FALL_TILT_RAD = math.radians(40.0)  # torso tilt beyond this is a fall
+SENSORS_OFF = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
 
 log = logging.getLogger("teleolearn.sim")
 # Without a handler MuJoCo appends its warnings (e.g. a diverged step, which the walk already treats as a
@@ -112,7 +113,17 @@ class NaoWorld:
 
     # ------------------------------------------------------------ stepping
     def step(self, n: int = 1) -> None:
-        mujoco.mj_step(self.model, self.data, nstep=n)
+        """``n`` physics steps, the sensors computed in the last one only: what is read after the call is the
+        same (MuJoCo computes them from the state a step starts from, and they do not act on the dynamics), and
+        the accelerometer's pass over the bodies costs 7 % of a step."""
+        m, d = self.model, self.data
+        if n > 1:
+            m.opt.disableflags |= SENSORS_OFF
+            try:
+                mujoco.mj_step(m, d, nstep=n - 1)
+            finally:
+                m.opt.disableflags &= ~SENSORS_OFF
+        mujoco.mj_step(m, d)
 
     @property
     def time(self) -> float:
