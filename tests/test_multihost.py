@@ -292,22 +292,27 @@ def test_partitions_heal_within_2_s_and_the_arbiter_pauses_meanwhile(lab):
         while time.monotonic() - t_cut < down_s:
             time.sleep(0.5)
             if host == "sim":
-                during.append(lab.status())
+                during.append(lab.status() | {"t": round(time.monotonic() - t_cut, 2)})
         lab.net.restore(host)
         back = _back_after(lab, probe, key, msg)
         resumed = lab.wait(lambda: len(lab.sim_log()) > steps + 1 and time.monotonic(), 60,
                            f"teaching to resume after the {host} link's return") - t_cut - down_s
         figures[f"{host} {down_s:.0f} s"] = {"back_s": round(back, 2), "steps_resumed_s": round(resumed, 2)}
         if host == "sim":
-            # The arbiter takes no step without its sim: after the first second of the cut its step stays where
-            # it was (waiting on the act in flight, or holding with no sim token); what it said is recorded.
-            late = during[2:]
+            # The arbiter takes no step without its sim. Its step may change once early in the cut (a reply that
+            # beat the cut ends a step, the operator's next command opens one, whose act then waits), and the
+            # gateway's status, polled every 2 s, may say so a poll late (a make test at load 4-6 saw steps 11 and
+            # 12 after the first second). From 3.5 s its step stays where it was (waiting on the act in flight,
+            # which times out after 60 s, or holding with no sim token); what it said is recorded.
+            late = [s for s in during if s["t"] >= 3.5]
+            assert len(late) >= 2, during
             figures[f"{host} {down_s:.0f} s"]["arbiter_during"] = sorted(
                 {f"hold={s.get('hold') or '-'} walking={s.get('walking')} "
                  f"sim_token={'sim' in (s.get('services_up') or [])}" for s in late})
-            assert len({(s.get("episode_id"), s.get("step")) for s in late}) == 1, late
+            said = [(s["t"], (s.get("episode_id") or "")[:8], s.get("step"), s.get("walking"), s.get("hold")) for s in during]
+            assert len({(s.get("episode_id"), s.get("step")) for s in late}) == 1, said
             # ... or it is between episodes: the next episode's sim reset is the query waiting (no episode yet)
-            assert all(s.get("hold") or s.get("walking") or s.get("episode_id") is None for s in late), late
+            assert all(s.get("hold") or s.get("walking") or s.get("episode_id") is None for s in late), said
         assert back < 2.0, figures
     print("\npartition recovery:", json.dumps(figures))
     (lab.tmp / "partitions.json").write_text(json.dumps(figures))
