@@ -90,7 +90,7 @@ class PoseEstimator:
         soles = [m.site(f"{s}_sole").id for s in "lr"]
         self.fsr_at = np.array([[[*(m.site_pos[m.site(f"{s}Fsr{c}").id] - m.site_pos[soles[k]])[:2], 0.0, 1.0]
                                  for c in ("FL", "FR", "RL", "RR")] for k, s in enumerate("LR")])
-        self.enc = [adr(f"{j}_pos") for j in LEG_JOINTS]
+        self.enc = np.array([adr(f"{j}_pos") for j in LEG_JOINTS])
         self.resolution = 2 * math.pi / 2 ** self.p.encoder_bits
         self.kin = placo.RobotWrapper(str(URDF))
         for name, v in POSTURE.items():  # the arms as the walk holds them (the CoM: capture.py)
@@ -109,16 +109,16 @@ class PoseEstimator:
     # ------------------------------------------------------------ sensing
     def _soles_in_torso(self) -> tuple[np.ndarray, np.ndarray]:
         """Both soles in the torso frame, from the encoders (quantised)."""
-        sd, res, kin = self.world.data.sensordata, self.resolution, self.kin
-        for name, a in zip(LEG_JOINTS, self.enc):
-            kin.set_joint(name, round(sd[a] / res) * res)
+        res, kin = self.resolution, self.kin
+        for name, v in zip(LEG_JOINTS, self.world.data.sensordata[self.enc].tolist()):
+            kin.set_joint(name, round(v / res) * res)  # Python floats: rounding numpy scalars is 7x slower
         kin.update_kinematics()
         return kin.get_T_a_b("trunk", "left_foot"), kin.get_T_a_b("trunk", "right_foot")
 
     def measured_legs(self) -> list[float]:
         """The leg joints' angles as the encoders read them (quantised), in ``LEG_JOINTS`` order."""
-        sd, res = self.world.data.sensordata, self.resolution
-        return [round(sd[a] / res) * res for a in self.enc]
+        res = self.resolution
+        return [round(v / res) * res for v in self.world.data.sensordata[self.enc].tolist()]
 
     def loads(self) -> tuple[float, float]:
         """Each foot's load (N): the sum of its four FSRs."""
