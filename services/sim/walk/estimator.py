@@ -109,15 +109,15 @@ class PoseEstimator:
     # ------------------------------------------------------------ sensing
     def _soles_in_torso(self) -> tuple[np.ndarray, np.ndarray]:
         """Both soles in the torso frame, from the encoders (quantised)."""
-        res, kin = self.resolution, self.kin
-        for name, v in zip(LEG_JOINTS, self.world.data.sensordata[self.enc].tolist()):
-            kin.set_joint(name, round(v / res) * res)  # Python floats: rounding numpy scalars is 7x slower
+        kin = self.kin
+        for name, q in zip(LEG_JOINTS, self.measured_legs()):
+            kin.set_joint(name, q)
         kin.update_kinematics()
         return kin.get_T_a_b("trunk", "left_foot"), kin.get_T_a_b("trunk", "right_foot")
 
     def measured_legs(self) -> list[float]:
         """The leg joints' angles as the encoders read them (quantised), in ``LEG_JOINTS`` order."""
-        res = self.resolution
+        res = self.resolution  # Python floats: rounding numpy scalars was most of the legs' forward kinematics
         return [round(v / res) * res for v in self.world.data.sensordata[self.enc].tolist()]
 
     def loads(self) -> tuple[float, float]:
