@@ -160,7 +160,9 @@ def build_mjcf(facts: dict, stand_pose: dict) -> str:
         "     Conventions follow MuJoCo Menagerie: robot here with default classes, scene.xml adds floor, light, ball. -->",
         '<mujoco model="nao_h25_v5">',
         '  <compiler angle="radian" autolimits="true"/>',
-        '  <option integrator="implicitfast" timestep="0.0025"/>',
+        # one robot is one island: MuJoCo's island discovery is pure overhead here (6 % of a walking step), and
+        # solving the whole system at once gives the same result to the bit
+        '  <option integrator="implicitfast" timestep="0.0025"><flag island="disable"/></option>',
         "  <default>",
         '    <default class="nao">',
         '      <joint damping="0.2" armature="0.005" frictionloss="0.0"/>',

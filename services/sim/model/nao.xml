@@ -4,7 +4,7 @@
      Conventions follow MuJoCo Menagerie: robot here with default classes, scene.xml adds floor, light, ball. -->
 <mujoco model="nao_h25_v5">
   <compiler angle="radian" autolimits="true"/>
-  <option integrator="implicitfast" timestep="0.0025"/>
+  <option integrator="implicitfast" timestep="0.0025"><flag island="disable"/></option>
   <default>
     <default class="nao">
       <joint damping="0.2" armature="0.005" frictionloss="0.0"/>
