@@ -160,8 +160,8 @@ def build_mjcf(facts: dict, stand_pose: dict) -> str:
         "     Conventions follow MuJoCo Menagerie: robot here with default classes, scene.xml adds floor, light, ball. -->",
         '<mujoco model="nao_h25_v5">',
         '  <compiler angle="radian" autolimits="true"/>',
-        # one robot is one island: MuJoCo's island discovery is pure overhead here (6 % of a walking step), and
-        # solving the whole system at once gives the same result to the bit
+        # one robot is one island: MuJoCo's island discovery is pure overhead here (6 % of a walking step); without
+        # it walks, shoves and get-ups came out identical to the bit (checked 2026-12-25, sim README)
         '  <option integrator="implicitfast" timestep="0.0025"><flag island="disable"/></option>',
         "  <default>",
         '    <default class="nao">',
